@@ -1,0 +1,63 @@
+"""stljax: Signal Temporal Logic formulas, parsing, regions and fast JAX robustness kernels."""
+
+from stljax.errors import FormulaError
+from stljax.errors import ParseError
+from stljax.errors import RegionError
+from stljax.errors import SignalError
+from stljax.formula import Always
+from stljax.formula import And
+from stljax.formula import Eventually
+from stljax.formula import FalseF
+from stljax.formula import Formula
+from stljax.formula import Implies
+from stljax.formula import Not
+from stljax.formula import Or
+from stljax.formula import Predicate
+from stljax.formula import Release
+from stljax.formula import TrueF
+from stljax.formula import Until
+from stljax.formula import always
+from stljax.formula import conj
+from stljax.formula import disj
+from stljax.formula import eventually
+from stljax.formula import linear_predicate
+from stljax.formula import nnf
+from stljax.formula import predicates
+from stljax.formula import until
+from stljax.horizon import horizon
+from stljax.printing import to_string
+from stljax.regions import Polytope
+from stljax.regions import inside
+from stljax.regions import outside
+
+__all__ = [
+    "Always",
+    "And",
+    "Eventually",
+    "FalseF",
+    "Formula",
+    "FormulaError",
+    "Implies",
+    "Not",
+    "Or",
+    "ParseError",
+    "Polytope",
+    "Predicate",
+    "RegionError",
+    "Release",
+    "SignalError",
+    "TrueF",
+    "Until",
+    "always",
+    "conj",
+    "disj",
+    "eventually",
+    "horizon",
+    "inside",
+    "linear_predicate",
+    "nnf",
+    "outside",
+    "predicates",
+    "to_string",
+    "until",
+]

@@ -1,0 +1,41 @@
+"""Exception types of `stljax`: one per kind of problem, all subclasses of `ValueError`."""
+
+from __future__ import annotations
+
+
+class FormulaError(ValueError):
+    """A formula node was built with invalid arguments (bad interval, empty conjunction, ...)."""
+
+
+class RegionError(ValueError):
+    """A region is degenerate or malformed (NaN, too few or collinear vertices, bad shapes)."""
+
+
+class SignalError(ValueError):
+    """A signal does not fit a formula: wrong rank, too few channels, too short for the horizon."""
+
+
+class ParseError(ValueError):
+    """A specification string could not be parsed.
+
+    Attributes:
+        message: what is wrong, without location.
+        source: the full source text.
+        line: 1-based line number of the offending character.
+        column: 1-based column number of the offending character.
+    """
+
+    def __init__(self, message: str, source: str, position: int) -> None:
+        self.message = message
+        self.source = source
+        self.position = max(0, min(position, len(source)))
+        before = source[: self.position]
+        self.line = before.count("\n") + 1
+        line_start = before.rfind("\n") + 1
+        self.column = self.position - line_start + 1
+        line_end = source.find("\n", line_start)
+        self.source_line = source[line_start : line_end if line_end >= 0 else len(source)]
+        caret = " " * (self.column - 1) + "^"
+        super().__init__(
+            f"{message} (line {self.line}, column {self.column})\n  {self.source_line}\n  {caret}"
+        )
