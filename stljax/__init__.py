@@ -25,6 +25,7 @@ from stljax.formula import nnf
 from stljax.formula import predicates
 from stljax.formula import until
 from stljax.horizon import horizon
+from stljax.parser import parse
 from stljax.printing import to_string
 from stljax.regions import Polytope
 from stljax.regions import inside
@@ -57,6 +58,7 @@ __all__ = [
     "linear_predicate",
     "nnf",
     "outside",
+    "parse",
     "predicates",
     "to_string",
     "until",

@@ -60,11 +60,22 @@ def _check_formula(value: object, operator: str) -> Formula:
 
 
 def _check_step(value: object, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+    if isinstance(value, bool):
+        raise FormulaError(f"{what} must be an integer number of steps, got {value!r}")
+    if not isinstance(value, numbers.Integral):
         if isinstance(value, numbers.Real) and float(value).is_integer():
             return int(value)
         raise FormulaError(f"{what} must be an integer number of steps, got {value!r}")
     return int(value)
+
+
+def _check_real(value: object, what: str) -> float:
+    if not isinstance(value, bool | str | bytes):
+        try:
+            return float(value)  # also NumPy and 0-d JAX scalars
+        except (TypeError, ValueError):
+            pass
+    raise FormulaError(f"{what} must be a real number, got {value!r}")
 
 
 def _check_interval(start: object, end: object) -> tuple[int, int | None]:
@@ -107,7 +118,7 @@ class Predicate(Formula):
 
     def __post_init__(self) -> None:
         channels = tuple(_check_step(c, "channel index") for c in self.channels)
-        coefficients = tuple(float(c) for c in self.coefficients)
+        coefficients = tuple(_check_real(c, "predicate coefficient") for c in self.coefficients)
         if not channels:
             raise FormulaError("a predicate needs at least one channel")
         if len(channels) != len(coefficients):
@@ -122,7 +133,7 @@ class Predicate(Formula):
             raise FormulaError(f"predicate coefficients must be finite, got {coefficients}")
         if all(c == 0.0 for c in coefficients):
             raise FormulaError("predicate coefficients are all zero")
-        bound = float(self.bound)
+        bound = _check_real(self.bound, "predicate bound")
         if not math.isfinite(bound):
             raise FormulaError(f"predicate bound must be finite, got {self.bound!r}")
         # Canonical order by channel so equal inequalities compare equal.

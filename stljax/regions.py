@@ -31,6 +31,7 @@ from stljax.formula import Predicate
 from stljax.formula import conj
 
 _NORM_TOLERANCE = 1e-12
+_EMPTY_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -61,10 +62,14 @@ class Polytope:
             raise RegionError(
                 f"rows of G must have unit norm (use Polytope.from_halfspaces), got norms {norms}"
             )
+        # Canonical storage: nested tuples of Python floats (hashable, no -0.0), whatever the
+        # caller passed (lists, NumPy arrays or NumPy scalars).
+        object.__setattr__(self, "normals", _tuples(G))
+        object.__setattr__(self, "offsets", tuple(float(v) + 0.0 for v in l))
 
     @property
     def _label(self) -> str:
-        return repr(self.name) if self.name else "(unnamed)"
+        return _region_label(self.name)
 
     # -- constructors ---------------------------------------------------------------------
 
@@ -79,10 +84,11 @@ class Polytope:
         if G.ndim != 2 or l.ndim != 1 or G.shape[0] != l.shape[0]:
             raise RegionError(f"G must be (f, n) and l (f,), got {G.shape} and {l.shape}")
         if not (np.isfinite(G).all() and np.isfinite(l).all()):
-            raise RegionError(f"region {name!r} has NaN or infinite coefficients")
+            raise RegionError(f"region {_region_label(name)} has NaN or infinite coefficients")
         norms = np.linalg.norm(G, axis=1)
         if np.any(norms < _NORM_TOLERANCE):
-            raise RegionError(f"region {name!r}: row {int(np.argmin(norms))} of G is zero")
+            row = int(np.argmin(norms))
+            raise RegionError(f"region {_region_label(name)}: row {row} of G is zero")
         return cls(_tuples(G / norms[:, None]), tuple(float(v) + 0.0 for v in l / norms), name=name)
 
     @classmethod
@@ -97,11 +103,12 @@ class Polytope:
                 f"box bounds must be equal-length vectors, got {lo.shape}, {hi.shape}"
             )
         if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
-            raise RegionError(f"box {name!r} has NaN or infinite bounds")
+            raise RegionError(f"box {_region_label(name)} has NaN or infinite bounds")
         if np.any(lo >= hi):
             k = int(np.argmax(lo >= hi))
             raise RegionError(
-                f"box {name!r} is empty or flat in dimension {k}: lower {lo[k]} >= upper {hi[k]}"
+                f"box {_region_label(name)} is empty or flat in dimension {k}: "
+                f"lower {lo[k]} >= upper {hi[k]}"
             )
         eye = np.eye(lo.size)
         return cls(_tuples(np.vstack([eye, -eye])), tuple(np.concatenate([hi, -lo])), name=name)
@@ -115,24 +122,26 @@ class Polytope:
         if pts.ndim != 2 or pts.shape[1] < 1:
             raise RegionError(f"vertices must be an (m, n) array of points, got shape {pts.shape}")
         if not np.isfinite(pts).all():
-            raise RegionError(f"region {name!r}: vertices contain NaN or inf")
+            raise RegionError(f"region {_region_label(name)}: vertices contain NaN or inf")
         distinct = np.unique(pts, axis=0)
         n = pts.shape[1]
         if n == 1:
             if distinct.shape[0] < 2:
-                raise RegionError(f"region {name!r}: needs 2 distinct points in 1D")
+                raise RegionError(f"region {_region_label(name)}: needs 2 distinct points in 1D")
             return cls.from_box([distinct.min()], [distinct.max()], name=name)
         if distinct.shape[0] < n + 1:
             raise RegionError(
-                f"region {name!r}: needs at least {n + 1} distinct points in {n}D, "
+                f"region {_region_label(name)}: needs at least {n + 1} distinct points in {n}D, "
                 f"got {distinct.shape[0]}"
             )
         if np.linalg.matrix_rank(distinct[1:] - distinct[0], tol=1e-12) < n:
-            raise RegionError(f"region {name!r}: points are collinear/coplanar (zero volume)")
+            raise RegionError(
+                f"region {_region_label(name)}: points are collinear/coplanar (zero volume)"
+            )
         try:
             hull = ConvexHull(distinct)
         except QhullError as exc:  # pragma: no cover - rank check catches the usual cases
-            raise RegionError(f"region {name!r}: convex hull failed: {exc}") from None
+            raise RegionError(f"region {_region_label(name)}: convex hull failed: {exc}") from None
         eq = _merge_duplicate_faces(hull.equations)
         # Qhull: normal · x + offset <= 0 inside, normals already of unit length.
         return cls.from_halfspaces(eq[:, :-1], -eq[:, -1], name=name)
@@ -145,7 +154,7 @@ class Polytope:
         xs_arr, ys_arr = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
         if xs_arr.ndim != 1 or xs_arr.shape != ys_arr.shape:
             raise RegionError(
-                f"region {name!r}: xs and ys must be lists of equal length, got "
+                f"region {_region_label(name)}: xs and ys must be lists of equal length, got "
                 f"{xs_arr.shape} and {ys_arr.shape}"
             )
         return cls.from_vertices(np.stack([xs_arr, ys_arr], axis=1), name=name)
@@ -208,11 +217,17 @@ class Polytope:
 
     def chebyshev_radius(self) -> float:
         """Radius of the largest ball inside the region (negative: the region is empty)."""
-        return round(self.chebyshev()[1], 12)
+        return round(self.chebyshev()[1], 12) + 0.0
 
     def is_empty(self) -> bool:
-        """True when no point satisfies ``G x <= l`` (a shrunk region can become empty)."""
-        return self.chebyshev()[1] < 0
+        """True when the region has no interior (Chebyshev radius <= 1e-9).
+
+        That is, no point satisfies ``G x <= l``, or only a flat set does (a point, a segment):
+        no point can be inside with a positive margin. Shrinking a 0.4 m wide box by 0.2 m
+        leaves a single point, which counts as empty; deciding on the exact radius 0 would
+        depend on rounding in the LP.
+        """
+        return self.chebyshev()[1] <= _EMPTY_TOLERANCE
 
     def vertices(self) -> np.ndarray:
         """``(m, 2)`` vertices of a bounded 2D region in counter-clockwise order (for plots)."""
@@ -265,6 +280,11 @@ def inside(region: Polytope, channels: Sequence[int]) -> Formula:
 def outside(region: Polytope, channels: Sequence[int]) -> Formula:
     """``s[channels] not in region`` (see `Polytope.outside`)."""
     return region.outside(channels)
+
+
+def _region_label(name: str | None) -> str:
+    """How messages name a region: ``'goal'`` or ``(unnamed)``."""
+    return repr(name) if name else "(unnamed)"
 
 
 def _tuples(array: np.ndarray) -> tuple[tuple[float, ...], ...]:
