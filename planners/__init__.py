@@ -1,3 +1,43 @@
 """planners: STL planning for linear and unicycle vehicle models (MILP, MPC, gradient)."""
 
-__all__: list[str] = []
+from planners.dynamics import LinearSystem
+from planners.dynamics import ModelError
+from planners.dynamics import double_integrator_2d
+from planners.dynamics import prediction_matrices
+from planners.dynamics import rollout
+from planners.dynamics import rollout_jax
+from planners.plot_tracking import plot_linear_vs_nonlinear
+from planners.tracking import LinearVsNonlinearResult
+from planners.tracking import PathDeviation
+from planners.tracking import TrackingSetup
+from planners.tracking import compare_linear_nonlinear
+from planners.tracking_mpc import LinearTrackingMPC
+from planners.tracking_mpc import NonlinearTrackingMPC
+from planners.tracking_mpc import TrackingError
+from planners.unicycle import Unicycle
+from planners.unicycle import feedback_linearization
+from planners.unicycle import linearization_rates
+from planners.unicycle import unicycle_step
+from planners.unicycle import unicycle_to_double_integrator
+
+__all__ = [
+    "LinearSystem",
+    "LinearTrackingMPC",
+    "LinearVsNonlinearResult",
+    "ModelError",
+    "NonlinearTrackingMPC",
+    "PathDeviation",
+    "TrackingError",
+    "TrackingSetup",
+    "Unicycle",
+    "compare_linear_nonlinear",
+    "double_integrator_2d",
+    "feedback_linearization",
+    "linearization_rates",
+    "plot_linear_vs_nonlinear",
+    "prediction_matrices",
+    "rollout",
+    "rollout_jax",
+    "unicycle_step",
+    "unicycle_to_double_integrator",
+]
