@@ -30,8 +30,12 @@ from stljax.printing import to_string
 from stljax.regions import Polytope
 from stljax.regions import inside
 from stljax.regions import outside
+from stljax.robustness import UNTIL_CONVENTIONS
+from stljax.robustness import robustness
+from stljax.robustness import robustness_trace
 
 __all__ = [
+    "UNTIL_CONVENTIONS",
     "Always",
     "And",
     "Eventually",
@@ -60,6 +64,8 @@ __all__ = [
     "outside",
     "parse",
     "predicates",
+    "robustness",
+    "robustness_trace",
     "to_string",
     "until",
 ]

@@ -6,6 +6,8 @@ Every kernel test compares against the slow reference written straight from the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from hypothesis import strategies as st
 
@@ -21,6 +23,7 @@ from stljax.formula import Predicate
 from stljax.formula import Release
 from stljax.formula import TrueF
 from stljax.formula import Until
+from stljax.horizon import horizon
 
 # Tolerance policy: absolute+relative, by dtype.
 TOLERANCE = {np.dtype("float64"): 1e-9, np.dtype("float32"): 1e-5}
@@ -60,7 +63,23 @@ def formulas(
     allow_unbounded: bool = True,
     constants: bool = True,
 ) -> st.SearchStrategy[Formula]:
-    """Random formulas over every operator (nesting depth typically >= 4)."""
+    """Random formulas over every operator, nesting depth >= 4 in most draws.
+
+    Half the draws come from `formulas_of_depth` (depth 4 or 5 by construction), half from a
+    recursive strategy that also yields small formulas (and shrinks to them).
+    """
+    deep = formulas_of_depth(
+        4, 5, n_channels=n_channels, max_end=max_end, allow_unbounded=allow_unbounded,
+        constants=constants, max_leaves=max_leaves,
+    )
+    return st.one_of(
+        _recursive_formulas(n_channels, max_leaves, max_end, allow_unbounded, constants), deep
+    )
+
+
+def _recursive_formulas(
+    n_channels: int, max_leaves: int, max_end: int, allow_unbounded: bool, constants: bool
+) -> st.SearchStrategy[Formula]:
     leaves = predicates_strategy(n_channels)
     if constants:
         leaves = st.one_of(leaves, leaves, leaves, leaves, st.just(TrueF()), st.just(FalseF()))
@@ -80,3 +99,220 @@ def formulas(
         )
 
     return st.recursive(leaves, extend, max_leaves=max_leaves)
+
+
+# ---------------------------------------------------------------------------------------------
+# Formulas of a chosen nesting depth
+
+_UNARY_TEMPORAL = (Always, Eventually)
+_BINARY_TEMPORAL = (Until, Release)
+_OPERATORS = ("not", "and", "or", "implies", "always", "eventually", "until", "release")
+
+
+@st.composite
+def _formula_of_depth(
+    draw: st.DrawFn,
+    depth: int,
+    leaves: st.SearchStrategy[Formula],
+    interval: st.SearchStrategy,
+    budget: list[int],
+) -> Formula:
+    """A formula whose longest root-to-leaf path has exactly ``depth`` operators.
+
+    One operand of each operator carries the depth; the others are shallow (a leaf, or one
+    operator over leaves) while ``budget`` (leaves left) allows.
+    """
+    if depth == 0:
+        budget[0] -= 1
+        return draw(leaves)
+    op = draw(st.sampled_from(_OPERATORS))
+    arity = {"not": 1, "always": 1, "eventually": 1}.get(op, 2)
+    if op in ("and", "or"):
+        arity = draw(st.integers(2, 3))
+    main = draw(_formula_of_depth(depth - 1, leaves, interval, budget))
+    others = []
+    for _ in range(arity - 1):
+        side_depth = draw(st.integers(0, min(1, depth - 1))) if budget[0] > 2 else 0
+        others.append(draw(_formula_of_depth(side_depth, leaves, interval, budget)))
+    position = draw(st.integers(0, arity - 1))
+    operands = others[:position] + [main] + others[position:]
+    if op == "not":
+        return Not(main)
+    if op == "and":
+        return And(tuple(operands))
+    if op == "or":
+        return Or(tuple(operands))
+    if op == "implies":
+        return Implies(*operands)
+    start, end = draw(interval)
+    if op == "always":
+        return Always(main, start, end)
+    if op == "eventually":
+        return Eventually(main, start, end)
+    if op == "until":
+        return Until(*operands, start, end)
+    return Release(*operands, start, end)
+
+
+def formulas_of_depth(
+    min_depth: int = 4,
+    max_depth: int = 5,
+    n_channels: int = 3,
+    max_end: int = 6,
+    allow_unbounded: bool = True,
+    constants: bool = True,
+    max_leaves: int = 12,
+) -> st.SearchStrategy[Formula]:
+    """Random formulas over every operator with nesting depth in ``[min_depth, max_depth]``.
+
+    Windows include zero-width ones (``end == start``) and, with ``allow_unbounded``, windows
+    reaching the end of the signal (``end=None``).
+    """
+    leaves = predicates_strategy(n_channels)
+    if constants:  # about one leaf in ten is a constant
+        preds = leaves
+        leaves = st.integers(0, 19).flatmap(
+            lambda k: st.just(TrueF()) if k == 0 else st.just(FalseF()) if k == 1 else preds
+        )
+    interval = intervals(max_end=max_end, allow_unbounded=allow_unbounded)
+    return st.integers(min_depth, max_depth).flatmap(
+        lambda depth: _formula_of_depth(depth, leaves, interval, [max_leaves])
+    )
+
+
+def depth(formula: Formula) -> int:
+    """Nesting depth: operators on the longest root-to-leaf path (0 for a leaf)."""
+    return max((1 + depth(child) for child in formula.children), default=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The slow reference: straight from the definitions, plain loops over one trajectory
+
+UNTIL_CONVENTIONS = ("inclusive", "strict")
+
+
+def _nanmin(values) -> float:
+    """min with NaN propagation and +inf for no values."""
+    out = math.inf
+    for v in values:
+        if math.isnan(v):
+            return math.nan
+        out = min(out, v)
+    return out
+
+
+def _nanmax(values) -> float:
+    """max with NaN propagation and -inf for no values."""
+    out = -math.inf
+    for v in values:
+        if math.isnan(v):
+            return math.nan
+        out = max(out, v)
+    return out
+
+
+def reference_robustness(
+    formula: Formula,
+    signal: np.ndarray,
+    t: int = 0,
+    *,
+    until: str = "inclusive",
+    truncate: bool = False,
+) -> float:
+    """Robustness of ``formula`` at step ``t`` of one trajectory ``(T, n)``, in float64.
+
+    Straight from the quantitative semantics (stljax/formula.py, stljax/robustness.py):
+    ``I = [t, t']`` (inclusive) or ``[t, t'-1]`` (strict) for until and release; an unbounded
+    window ends at the last time its operand is defined (``T - 1 - horizon(operand)``, or
+    ``T - 1`` with ``truncate``); with ``truncate`` windows are clipped at ``T - 1`` and an empty
+    one gives the identity (+inf for min, -inf for max). NaN propagates through min and max.
+    """
+    if until not in UNTIL_CONVENTIONS:
+        raise ValueError(until)
+    strict = until == "strict"
+    s = np.asarray(signal, dtype=np.float64)
+    T = s.shape[0]
+    memo: dict[tuple[int, int], float] = {}
+
+    def last(node: Formula) -> int:
+        return T - 1 if truncate else T - 1 - horizon(node)
+
+    def window(node: Formula, t: int, end_of_signal: int) -> range:
+        hi = end_of_signal if node.end is None else min(t + node.end, end_of_signal)
+        return range(t + node.start, hi + 1)
+
+    def rho(node: Formula, t: int) -> float:
+        key = (id(node), t)
+        if key not in memo:
+            memo[key] = evaluate(node, t)
+        return memo[key]
+
+    def evaluate(node: Formula, t: int) -> float:
+        if not 0 <= t <= last(node):
+            raise ValueError(f"{node} is not defined at t={t} (T={T})")
+        if isinstance(node, TrueF):
+            return math.inf
+        if isinstance(node, FalseF):
+            return -math.inf
+        if isinstance(node, Predicate):
+            total = 0.0
+            for ch, c in zip(node.channels, node.coefficients, strict=True):
+                total += c * float(s[t, ch])
+            return total - node.bound
+        if isinstance(node, Not):
+            return -rho(node.child, t)
+        if isinstance(node, And):
+            return _nanmin(rho(op, t) for op in node.operands)
+        if isinstance(node, Or):
+            return _nanmax(rho(op, t) for op in node.operands)
+        if isinstance(node, Implies):
+            return _nanmax([-rho(node.left, t), rho(node.right, t)])
+        if isinstance(node, Always):
+            return _nanmin(rho(node.child, u) for u in window(node, t, last(node.child)))
+        if isinstance(node, Eventually):
+            return _nanmax(rho(node.child, u) for u in window(node, t, last(node.child)))
+        if isinstance(node, Until | Release):
+            end_of_signal = min(last(node.left), last(node.right))
+            values = []
+            for u in window(node, t, end_of_signal):
+                held = range(t, u) if strict else range(t, u + 1)
+                if isinstance(node, Until):
+                    values.append(_nanmin([rho(node.right, u), _nanmin(rho(node.left, v)
+                                                                      for v in held)]))
+                else:
+                    values.append(_nanmax([rho(node.right, u), _nanmax(rho(node.left, v)
+                                                                      for v in held)]))
+            return _nanmax(values) if isinstance(node, Until) else _nanmin(values)
+        raise TypeError(f"unknown node {type(node).__name__}")
+
+    return rho(formula, t)
+
+
+def reference_trace(
+    formula: Formula, signal: np.ndarray, *, until: str = "inclusive", truncate: bool = False
+) -> np.ndarray:
+    """`reference_robustness` at every time where it is defined (``T - horizon`` or ``T``)."""
+    T = np.asarray(signal).shape[0]
+    n_times = T if truncate else T - horizon(formula)
+    return np.array(
+        [reference_robustness(formula, signal, t, until=until, truncate=truncate)
+         for t in range(n_times)],
+        dtype=np.float64,
+    )
+
+
+def assert_close(actual, expected, dtype) -> None:
+    """Elementwise ``|a - e| <= tol * (1 + |e|)``, with equal infinities and NaN equal to NaN."""
+    actual = np.asarray(actual, dtype=np.float64)
+    expected = np.asarray(expected, dtype=np.float64)
+    assert actual.shape == expected.shape, (actual.shape, expected.shape)
+    tol = tolerance(dtype)
+    same = (actual == expected) | (np.isnan(actual) & np.isnan(expected))
+    finite = np.isfinite(actual) & np.isfinite(expected)
+    diff = np.abs(np.where(finite, actual, 0.0) - np.where(finite, expected, 0.0))
+    close = finite & (diff <= tol * (1.0 + np.abs(np.where(finite, expected, 0.0))))
+    bad = ~(same | close)
+    assert not bad.any(), (
+        f"{int(bad.sum())} mismatches, first at {np.argwhere(bad)[0].tolist()}: "
+        f"{actual[bad][:5]} vs {expected[bad][:5]}"
+    )
