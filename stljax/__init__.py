@@ -1,5 +1,6 @@
 """stljax: Signal Temporal Logic formulas, parsing, regions and fast JAX robustness kernels."""
 
+from stljax.diagnostics import critical
 from stljax.errors import FormulaError
 from stljax.errors import ParseError
 from stljax.errors import RegionError
@@ -30,12 +31,17 @@ from stljax.printing import to_string
 from stljax.regions import Polytope
 from stljax.regions import inside
 from stljax.regions import outside
+from stljax.results import Status
+from stljax.results import Summary
+from stljax.results import VerificationResult
 from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import robustness
 from stljax.robustness import robustness_trace
+from stljax.trajectories import TrajectoryFileError
+from stljax.trajectory_files import open_trajectories
+from stljax.verify import verify
 
 __all__ = [
-    "UNTIL_CONVENTIONS",
     "Always",
     "And",
     "Eventually",
@@ -51,16 +57,23 @@ __all__ = [
     "RegionError",
     "Release",
     "SignalError",
+    "Status",
+    "Summary",
+    "TrajectoryFileError",
     "TrueF",
+    "UNTIL_CONVENTIONS",
     "Until",
+    "VerificationResult",
     "always",
     "conj",
+    "critical",
     "disj",
     "eventually",
     "horizon",
     "inside",
     "linear_predicate",
     "nnf",
+    "open_trajectories",
     "outside",
     "parse",
     "predicates",
@@ -68,4 +81,5 @@ __all__ = [
     "robustness_trace",
     "to_string",
     "until",
+    "verify",
 ]
