@@ -1,0 +1,201 @@
+"""Benchmarks of the MILP planner on every built-in scenario.
+
+Build time and solve time are measured separately, with the model size in ``extra_info``, for:
+our encoding with tight big-M (1 and 2 HiGHS threads), our encoding with the paper's M = 1e3,
+and stlpy's standard encoding (the baseline; same problem, same HiGHS, same run).
+
+By default each scenario runs at a reduced horizon so that the file passes quickly with
+``--benchmark-disable`` in CI; ``STLKIT_BENCH_FULL=1`` uses the scenarios' real horizons
+(Go-To-Goal T = 200, Multi-Waypoint T = 300, the stlpy horizons).
+
+Also a script: ``python benchmarks/bench_milp.py [--full | --issue] [--time-limit S]
+[--variants A,B] [NAME ...]`` prints one table row per (scenario, variant) with status,
+objective, gap, times and sizes, and the ratio of the standard encoding's solve time to ours
+(``--issue``: the sizes quoted in issue 5, e.g. ``narrow-passage@21``, ``go-to-goal@200``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import time
+
+import pytest
+
+from planners.milp import build_model
+from planners.milp import plan_from_solution
+from planners.scenario import Scenario
+from planners.scenario import load_scenario
+
+FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
+TIME_LIMIT = float(os.environ.get("STLKIT_BENCH_TIME_LIMIT", "120" if FULL else "30"))
+
+# Reduced instances for CI: (constants, or a spec override for the paper scenarios).
+SMALL = {
+    "reach-avoid": {"T": 8},
+    "either-or": {"T": 10, "dwell": 2, "latest": 8},
+    "narrow-passage": {"T": 10},
+    "multi-target": {"T": 8},
+    "random-multitarget": {"T": 8},
+    "stepping-stones": {"T": 6},
+    "door-puzzle": {"T": 10},
+    "go-to-goal": "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)",
+    # Windows this short cannot be met with rho >= 0.2 (best rho -0.2): maximise rho instead.
+    "multi-waypoint": ("alw(not(X(1:2,t) in obstacle)) and ev_[1.5,2](X(1:2,t) in waypoint1)"
+                       " and ev_[3.5,4](X(1:2,t) in waypoint2)"),
+}
+SCENARIOS = tuple(SMALL)
+
+# The sizes quoted in issue 5 (stlpy-encoding HiGHS/Gurobi times, and stlpy's published ones).
+ISSUE = {
+    "reach-avoid@10": ("reach-avoid", {"T": 10}),
+    "narrow-passage@21": ("narrow-passage", {"T": 21}),
+    "go-to-goal@40": ("go-to-goal", SMALL["go-to-goal"]),
+    "either-or@50": ("either-or", {"T": 50, "dwell": 5, "latest": 45}),
+    "narrow-passage@50": ("narrow-passage", {"T": 50}),
+    "go-to-goal@200": ("go-to-goal", None),
+    "multi-waypoint@300": ("multi-waypoint", None),
+}
+
+# (label, keyword arguments of build_model, HiGHS threads)
+VARIANTS = {
+    "ours-tight-1thr": ({"encoding": "strong", "big_m": "tight"}, 1),
+    "ours-tight-2thr": ({"encoding": "strong", "big_m": "tight"}, 2),
+    "ours-M1e3": ({"encoding": "strong", "big_m": 1000.0}, 1),
+    "stlpy-standard": ({"encoding": "standard", "big_m": 1000.0}, 1),
+}
+
+
+def scenario(name: str, full: bool = FULL) -> Scenario:
+    if name in ISSUE:
+        base, value = ISSUE[name]
+        sc = load_scenario(base)
+        if value is None:
+            return sc
+        return (dataclasses.replace(sc, spec=value) if isinstance(value, str)
+                else sc.with_constants(**value))
+    sc = load_scenario(name)
+    if full:
+        return sc
+    small = SMALL[name]
+    if isinstance(small, str):
+        sc = dataclasses.replace(sc, spec=small)
+        return sc.with_options(objective="max-rho") if name == "multi-waypoint" else sc
+    return sc.with_constants(**small)
+
+
+def _info(benchmark, model) -> None:
+    size = model.size
+    benchmark.extra_info.update(
+        n_continuous=size.n_continuous, n_binary=size.n_binary, n_rows=size.n_rows,
+        n_nonzeros=size.n_nonzeros, encoding=model.info.encoding, big_m=str(model.info.big_m),
+    )
+
+
+@pytest.mark.parametrize("variant", ["ours-tight-1thr", "ours-M1e3", "stlpy-standard"])
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_build(benchmark, name, variant):
+    benchmark.group = f"build {name}"
+    sc = scenario(name)
+    kwargs, _ = VARIANTS[variant]
+    model = benchmark(build_model, sc, **kwargs)
+    _info(benchmark, model)
+    assert model.size.n_rows > 0
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_solve(benchmark, name, variant):
+    benchmark.group = f"solve {name}"
+    sc = scenario(name)
+    kwargs, threads = VARIANTS[variant]
+
+    def setup():
+        return (build_model(sc, **kwargs),), {}
+
+    def solve(model):
+        return model, model.solve(time_limit=TIME_LIMIT, threads=threads,
+                                  mip_rel_gap=1e-4 if sc.options.objective == "min-input"
+                                  else 1e-6, mip_abs_gap=1e-7)
+
+    model, solution = benchmark.pedantic(solve, setup=setup, rounds=1, iterations=1)
+    _info(benchmark, model)
+    benchmark.extra_info.update(status=str(solution.status), objective=solution.objective,
+                                mip_gap=solution.mip_gap, nodes=solution.node_count)
+    assert solution.status.has_plan
+    plan = plan_from_solution(model, sc, solution)
+    if plan.objective_kind == "max-rho":
+        assert abs(plan.solver_rho - plan.exact_rho) <= 1e-6
+    else:
+        assert plan.exact_rho >= plan.rho_min - 1e-6
+
+
+# ---------------------------------------------------------------------------------------------
+# Script: one table for the report
+
+
+def run_table(names, *, full: bool, time_limit: float, variants=None) -> list[dict]:
+    rows = []
+    for name in names:
+        sc = scenario(name, full)
+        for label in variants or VARIANTS:
+            kwargs, threads = VARIANTS[label]
+            start = time.perf_counter()
+            model = build_model(sc, **kwargs)
+            build = time.perf_counter() - start
+            sol = model.solve(time_limit=time_limit, threads=threads,
+                              mip_rel_gap=1e-4 if sc.options.objective == "min-input" else 1e-6,
+                              mip_abs_gap=1e-7)
+            row = {"scenario": name, "T": model.layout.state_cols.shape[0] - 1,
+                   "variant": label, "status": str(sol.status), "objective": sol.objective,
+                   "gap": sol.mip_gap, "build_s": build, "solve_s": sol.solve_time,
+                   "binary": model.size.n_binary, "continuous": model.size.n_continuous,
+                   "rows": model.size.n_rows, "nodes": sol.node_count}
+            if sol.values is not None:
+                row["exact_rho"] = plan_from_solution(model, sc, sol).exact_rho
+            rows.append(row)
+            print(_format(row), flush=True)
+    return rows
+
+
+def _format(row: dict) -> str:
+    obj = "-" if row["objective"] is None else f"{row['objective']:.5g}"
+    gap = "-" if row["gap"] is None else f"{100 * row['gap']:.3g}%"
+    rho = f"{row['exact_rho']:.4g}" if "exact_rho" in row else "-"
+    return (f"{row['scenario']:18s} T={row['T']:3d} {row['variant']:16s} {row['status']:10s} "
+            f"obj={obj:>9s} gap={gap:>7s} rho={rho:>7s} build={row['build_s']:6.2f}s "
+            f"solve={row['solve_s']:7.2f}s bin={row['binary']:5d} cont={row['continuous']:5d} "
+            f"rows={row['rows']:5d} nodes={row['nodes']}")
+
+
+def main(argv: list[str]) -> int:
+    full = "--full" in argv or FULL
+    limit = TIME_LIMIT
+    names = []
+    variants = None
+    it = iter(argv)
+    for arg in it:
+        if arg == "--time-limit":
+            limit = float(next(it))
+        elif arg == "--variants":
+            variants = next(it).split(",")
+        elif arg == "--issue":
+            names.extend(ISSUE)
+        elif not arg.startswith("--"):
+            names.append(arg)
+    names = names or list(SCENARIOS)
+    rows = run_table(names, full=full, time_limit=limit, variants=variants)
+    print("\nsolve-time ratio stlpy-standard / ours-tight-1thr (same run):")
+    for name in names:
+        ours = [r for r in rows if r["scenario"] == name and r["variant"] == "ours-tight-1thr"]
+        base = [r for r in rows if r["scenario"] == name and r["variant"] == "stlpy-standard"]
+        if ours and base:
+            o, b = ours[0], base[0]
+            note = "" if b["status"] == "optimal" else f" (baseline {b['status']})"
+            print(f"  {name:18s} {b['solve_s'] / max(o['solve_s'], 1e-9):7.1f}x{note}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

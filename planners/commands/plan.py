@@ -1,0 +1,111 @@
+"""``planners plan SCENARIO``: open-loop MILP plan, a summary table and a figure."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+NAME = "plan"
+HELP = ("Plan a scenario open loop with the exact MILP planner (HiGHS): print a summary table "
+        "and optionally write a figure.")
+
+
+def _big_m(text: str) -> str | float:
+    if text == "tight":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--big-m must be 'tight' or a number, got {text!r}"
+                                         ) from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"--big-m must be positive, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", metavar="SCENARIO",
+                        help="a built-in scenario name (see 'planners list') or a TOML file")
+    parser.add_argument("--objective", choices=("min-input", "max-rho"),
+                        help="min sum|u| s.t. rho >= rho_min, or max rho - lambda sum|u| "
+                             "(default: the scenario's)")
+    parser.add_argument("--rho-min", type=float, help="required robustness (min-input)")
+    parser.add_argument("--big-m", type=_big_m, help="'tight' (per row) or a constant such as "
+                                                     "1000")
+    parser.add_argument("--horizon", type=int, help="planning horizon in steps")
+    parser.add_argument("--time-limit", type=float, help="solver time limit in seconds")
+    parser.add_argument("--threads", type=int, help="HiGHS threads")
+    parser.add_argument("--mip-gap", type=float, help="relative MIP gap")
+    parser.add_argument("--input-weight", type=float, help="lambda of the max-rho objective")
+    parser.add_argument("--encoding", choices=("strong", "standard"), default="strong",
+                        help="our encoding (default) or stlpy's standard one (baseline)")
+    parser.add_argument("--out", metavar="FIG", help="write the figure here (.png, .pdf, ...)")
+    parser.add_argument("--verbose", action="store_true", help="show HiGHS's log")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from planners.errors import InfeasibleSpecError
+    from planners.errors import ScenarioError
+    from planners.errors import SolverError
+    from planners.milp import plan_milp
+    from planners.scenario import load_scenario
+
+    prog = f"planners {NAME}"
+    try:
+        scenario = load_scenario(args.scenario)
+        scenario = scenario.with_options(
+            objective=args.objective, rho_min=args.rho_min, big_m=args.big_m,
+            horizon=args.horizon, time_limit=args.time_limit, threads=args.threads,
+            mip_rel_gap=args.mip_gap, input_weight=args.input_weight)
+    except ScenarioError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        plan = plan_milp(scenario, encoding=args.encoding, verbose=args.verbose)
+    except InfeasibleSpecError as exc:
+        print(f"{prog}: infeasible: {exc}", file=sys.stderr)
+        return 1
+    except SolverError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 1
+    except (ScenarioError, ValueError) as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    print(summary_table(scenario, plan))
+    if args.out:
+        from planners.plot import plot_plan
+
+        try:
+            plot_plan(scenario, plan, path=args.out)
+        except (OSError, ValueError) as exc:
+            print(f"{prog}: cannot write {args.out}: {exc}", file=sys.stderr)
+            return 2
+        print(f"figure written to {args.out}")
+    required = plan.rho_min if plan.rho_min is not None else 0.0
+    return 0 if plan.exact_rho >= required - 1e-6 else 1
+
+
+def summary_table(scenario, plan) -> str:
+    """The table printed by ``planners plan``."""
+    size = plan.model_size
+    gap = "-" if plan.mip_gap is None else f"{100 * plan.mip_gap:.3g} %"
+    rows = [
+        ("scenario", f"{scenario.name} (T = {plan.horizon} steps, dt = {plan.dt:g} s)"),
+        ("status", f"{plan.status} ({plan.status.message})"),
+        ("objective", f"{plan.objective_kind}: {plan.objective:.6g}"),
+        ("sum |u|", f"{plan.input_l1:.6g}"),
+        ("solver rho", f"{plan.solver_rho:.6g}"
+         + (" (= rho_min, the margin)" if plan.rho_min is not None else "")),
+        ("exact rho", f"{plan.exact_rho:.6g} (stljax)"),
+        ("MIP gap", gap),
+        ("model", f"{size.n_continuous} continuous, {size.n_binary} binary, {size.n_rows} "
+                  f"rows, {size.n_nonzeros} nonzeros" if size else "-"),
+        ("encoding", f"{plan.info.get('encoding')} (big-M {plan.info.get('big_m')}, "
+                     f"{plan.info.get('node_count')} B&B nodes)"),
+        ("build time", f"{plan.build_time:.3f} s"),
+        ("solve time", f"{plan.solve_time:.3f} s"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:{width}}  {v}" for k, v in rows)

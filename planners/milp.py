@@ -1,0 +1,295 @@
+"""The exact planner: one mixed-integer linear program over the whole horizon, solved by HiGHS.
+
+`plan_milp` solves, for a `Scenario` with dynamics ``x_{t+1} = A x_t + B u_t``, signal
+``y_t = C x_t + D u_t``, state and input boxes and a specification phi (horizon T), either
+
+    min  sum_t ||u_t||_1        s.t.  rho(phi, y) >= rho_min            ("min-input", the
+                                                                         paper's eq. 12/15)
+    max  rho(phi, y) - lambda sum_t ||u_t||_1                           ("max-rho")
+
+through the encoding of `planners.encoding` (negation normal form; binaries only for
+disjunctions, eventually, until and release; per-row tight big-M; value cuts on root-level
+eventually windows), and returns a `Plan` whose robustness is recomputed with the exact kernels
+of `stljax.robustness`. The model is built in one `highspy` ``passModel`` call
+(`planners.milp_model`); `build_model` returns it for callers that re-solve with changed
+bounds (the receding-horizon MPC).
+
+Failures are explicit: a specification that cannot be met raises `InfeasibleSpecError` naming
+the sub-formula and window that attain the best achievable robustness (found by re-solving the
+max-rho problem), or the region that ``rho_min`` empties (found before any solve); a solver
+stopped without any feasible plan raises `SolverError`.
+
+>>> from planners.scenario import load_scenario
+>>> plan = plan_milp(load_scenario("reach-avoid"))          # doctest: +SKIP
+>>> plan.status.has_plan and plan.exact_rho >= plan.rho_min - 1e-6   # doctest: +SKIP
+True
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from planners.diagnosis import check_regions
+from planners.diagnosis import witness_from_plan
+from planners.errors import InfeasibleSpecError
+from planners.errors import InfeasibleWitness
+from planners.errors import SolverError
+from planners.milp_model import MilpModel
+from planners.milp_model import MilpSolution
+from planners.milp_model import build_milp
+from planners.plan import Plan
+from planners.plan import PlanStatus
+from planners.scenario import Scenario
+from stljax.formula import nnf
+from stljax.printing import to_string
+
+ENCODINGS = ("strong", "standard")
+
+# Gaps: HiGHS's defaults for the input cost; for max-rho the solver's rho must match the exact
+# robustness of its own trajectory to 1e-6, which holds once the absolute gap is below that.
+_DEFAULT_GAPS = {"min-input": (1e-4, 1e-6), "max-rho": (1e-6, 1e-7)}
+
+
+def build_model(
+    scenario: Scenario, *, objective: str | None = None, rho_min: float | None = None,
+    big_m: str | float | None = None, horizon: int | None = None,
+    input_weight: float | None = None, encoding: str = "strong", reachability: bool = True,
+    choice_cuts: bool = True, region_hull: bool = False, symmetry_breaking: bool = False,
+    fixed_states: np.ndarray | None = None, eval_times: np.ndarray | None = None,
+    truncate: bool = False, verbose: bool = False,
+) -> MilpModel:
+    """Build (and pass to HiGHS) the MILP of a scenario without solving it.
+
+    Args:
+        scenario: the problem; its `PlannerOptions` give the defaults of the options below.
+        objective, rho_min, big_m, horizon, input_weight: override the scenario's options.
+        encoding: ``"strong"`` (ours) or ``"standard"`` (stlpy's, the benchmark baseline).
+        reachability: tighten big-M values with the states reachable from x0 per step (makes
+            the model specific to x0; use False for a model whose fixed states will change).
+        choice_cuts: value cuts on root-level eventually windows (also x0-specific).
+        region_hull: perspective (convex-hull) rows instead of big-M for region options of
+            eventually windows and disjunctions (min-input only).
+        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates (the
+            chosen face of an obstacle is the first one that holds).
+        fixed_states: ``(k, n)`` leading states fixed (default: just ``x0``).
+        eval_times: signal indices at which the spec must hold (default ``[0]``).
+        truncate: truncated semantics at the horizon's end instead of an error.
+        verbose: HiGHS console output.
+    """
+    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
+                               horizon=horizon, input_weight=input_weight)
+    opts = sc.options
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+    system = sc.system
+    fixed = sc.x0[None, :] if fixed_states is None else np.atleast_2d(
+        np.asarray(fixed_states, float))
+    if fixed.shape[1] != system.n_states:
+        raise ValueError(f"fixed_states must have {system.n_states} columns, got {fixed.shape}")
+    times = np.asarray([0] if eval_times is None else eval_times, np.int64)
+    T = sc.horizon
+    if horizon is None and sc.options.horizon is None:
+        T = max(T + int(times.max()), fixed.shape[0] - 1, 1)
+    formula = nnf(sc.formula)
+    if opts.objective == "min-input":
+        check_regions(formula, opts.rho_min, signals=sc.signals)
+    try:
+        return build_milp(
+            system.A, system.B, system.C, system.D, fixed, formula, T,
+            state_lower=sc.state_lower, state_upper=sc.state_upper,
+            input_lower=sc.input_lower, input_upper=sc.input_upper,
+            objective=opts.objective, rho_min=opts.rho_min, input_weight=opts.input_weight,
+            big_m=opts.big_m, reachability=reachability, encoding=encoding,
+            eval_times=times, truncate=truncate, choice_cuts=choice_cuts,
+            region_hull=region_hull, symmetry_breaking=symmetry_breaking, verbose=verbose,
+        )
+    except ValueError as exc:
+        if isinstance(exc, InfeasibleSpecError):
+            raise
+        raise ValueError(f"scenario {sc.name!r}: {exc}") from None
+
+
+def plan_milp(
+    scenario: Scenario, *, objective: str | None = None, rho_min: float | None = None,
+    big_m: str | float | None = None, horizon: int | None = None,
+    time_limit: float | None = None, threads: int | None = None,
+    mip_rel_gap: float | None = None, mip_abs_gap: float | None = None,
+    input_weight: float | None = None, warm_start: Plan | np.ndarray | None = None,
+    encoding: str = "strong", reachability: bool = True, choice_cuts: bool = True,
+    region_hull: bool = False, symmetry_breaking: bool = False, polish: bool = True,
+    diagnose: bool = True, verbose: bool = False,
+) -> Plan:
+    """Plan open loop over the whole horizon with HiGHS (see the module docstring).
+
+    Args:
+        scenario: the problem; its `PlannerOptions` are the defaults of the options below.
+        objective: ``"min-input"`` or ``"max-rho"``.
+        rho_min: required robustness (min-input), metres for region predicates.
+        big_m: ``"tight"`` or a constant (the paper's 1e3).
+        horizon: steps (default: the spec's horizon).
+        time_limit: seconds; on expiry the best plan so far is returned (status TIME_LIMIT,
+            with its gap).
+        threads: HiGHS threads.
+        mip_rel_gap, mip_abs_gap: stopping gaps (defaults 1e-4/1e-6 for min-input, 1e-6/1e-7
+            for max-rho so that the solver's rho matches the exact one to 1e-6).
+        input_weight: lambda of the max-rho objective.
+        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution.
+        encoding: ``"strong"`` or ``"standard"`` (stlpy-style baseline).
+        reachability: per-step reachable-state bounds for big-M.
+        choice_cuts: value cuts on root-level eventually windows.
+        region_hull: perspective rows for region options (min-input).
+        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
+        polish: fix the binaries and re-solve the LP after the MIP (exact 0/1 binaries).
+        diagnose: on infeasibility, re-solve max-rho to name the failing sub-specification.
+        verbose: HiGHS console output.
+
+    Returns:
+        The `Plan` (``planner="milp"``).
+
+    Raises:
+        InfeasibleSpecError: the specification cannot be met (with ``rho >= rho_min``).
+        SolverError: HiGHS stopped without any feasible plan, or failed.
+    """
+    start = time.perf_counter()
+    model = build_model(scenario, objective=objective, rho_min=rho_min, big_m=big_m,
+                        horizon=horizon, input_weight=input_weight, encoding=encoding,
+                        reachability=reachability, choice_cuts=choice_cuts,
+                        region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+                        verbose=verbose)
+    build_time = time.perf_counter() - start
+    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
+                               horizon=horizon, input_weight=input_weight,
+                               time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap)
+    opts = sc.options
+    rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
+    inputs0 = None
+    if warm_start is not None:
+        inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
+    solution = model.solve(
+        time_limit=opts.time_limit, threads=opts.threads,
+        mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
+        mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
+        warm_start=inputs0, polish=polish,
+    )
+    if solution.values is None:
+        _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
+                   threads=opts.threads, encoding=encoding, verbose=verbose)
+    return plan_from_solution(model, sc, solution, build_time=build_time)
+
+
+def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolution, *,
+                       build_time: float = 0.0, eval_times: np.ndarray | None = None,
+                       truncate: bool = False) -> Plan:
+    """Turn a feasible `MilpSolution` of ``model`` into a `Plan` (exact rho recomputed)."""
+    if solution.values is None:
+        raise SolverError(f"no feasible solution to turn into a plan ({solution.model_status})")
+    lay = model.layout
+    x = solution.values
+    states = x[lay.state_cols]
+    inputs = x[lay.input_cols]
+    system = scenario.system
+    n_samples = states.shape[0]
+    u_sig = np.zeros((n_samples, system.n_inputs))
+    u_sig[: min(n_samples, inputs.shape[0])] = inputs[:n_samples]
+    signal = states @ system.C.T + u_sig @ system.D.T
+    times = np.asarray([0] if eval_times is None else eval_times, np.int64)
+    exact = exact_robustness(scenario.formula, signal, times, truncate=truncate)
+    opts = scenario.options
+    constant = model.info.extra.get("constant_rho")
+    if model.info.objective == "max-rho":
+        solver_rho = float(x[lay.rho_col]) if constant is None else float(constant)
+        rho_min = None
+    else:
+        solver_rho = float(opts.rho_min)
+        rho_min = float(opts.rho_min)
+    info = {
+        "model_status": solution.model_status,
+        "encoding": model.info.encoding,
+        "big_m": model.info.big_m,
+        "reachability": model.info.reachability,
+        "node_count": solution.node_count,
+        "dual_bound": solution.dual_bound,
+        "polished": solution.polished,
+        "warm_start_used": solution.warm_start_used,
+        "columns_by_kind": model.arrays.kind_counts(),
+        "binaries_by_operator": dict(model.info.stats.binaries),
+        "largest_big_m": model.info.stats.largest_m,
+        "encode_time": model.info.encode_time,
+        "choice_cuts": model.info.extra.get("choice_cuts"),
+        "eval_times": times.tolist(),
+    }
+    return Plan(
+        states=states, inputs=inputs, signal=signal, dt=system.dt, spec=scenario.formula,
+        objective_kind=model.info.objective, objective=float(solution.objective),
+        solver_rho=solver_rho, exact_rho=exact, rho_min=rho_min, status=solution.status,
+        mip_gap=solution.mip_gap, build_time=float(build_time or model.info.build_time),
+        solve_time=float(solution.solve_time), model_size=model.size, planner="milp",
+        info=info,
+    )
+
+
+def exact_robustness(formula, signal: np.ndarray, times, *, truncate: bool = False) -> float:
+    """``min_t rho(formula, signal, t)`` over ``times`` with `stljax.robustness` in float64."""
+    import jax
+
+    from stljax.robustness import robustness
+
+    with jax.enable_x64(True):
+        values = [float(robustness(formula, np.asarray(signal, np.float64), int(t),
+                                   truncate=truncate)) for t in np.atleast_1d(times)]
+    return float(min(values))
+
+
+def _raise_for(solution: MilpSolution, sc: Scenario, *, diagnose: bool, time_limit: float,
+               threads, encoding: str, verbose: bool) -> None:
+    status = solution.status
+    name = sc.name
+    if status is PlanStatus.INFEASIBLE:
+        opts = sc.options
+        if opts.objective == "min-input" and diagnose:
+            try:
+                best = plan_milp(sc, objective="max-rho", input_weight=0.0,
+                                 time_limit=time_limit, threads=threads, encoding=encoding,
+                                 diagnose=False, verbose=verbose)
+            except InfeasibleSpecError as exc:
+                raise InfeasibleSpecError(
+                    f"scenario {name!r}: no trajectory within the dynamics and bounds satisfies "
+                    "the specification at all (even its best robustness is -inf)", exc.witness
+                ) from None
+            except SolverError:
+                best = None
+            if best is not None:
+                witness = witness_from_plan(sc.formula, best.signal, best.horizon,
+                                            best_rho=best.exact_rho, rho_min=opts.rho_min)
+                raise InfeasibleSpecError(_infeasible_message(sc, witness), witness)
+        witness = InfeasibleWitness(subformula=sc.formula, window=None, best_rho=-np.inf,
+                                    rho_min=sc.options.rho_min)
+        what = ("the specification cannot be met with rho >= "
+                f"{sc.options.rho_min:g}" if sc.options.objective == "min-input"
+                else "no trajectory within the dynamics and bounds satisfies the specification")
+        raise InfeasibleSpecError(f"scenario {name!r}: {what} (HiGHS: infeasible)", witness)
+    if status.has_plan:
+        raise SolverError(
+            f"scenario {name!r}: HiGHS stopped ({solution.model_status}) after "
+            f"{solution.solve_time:.1f} s without any feasible plan; raise the time limit "
+            f"(now {time_limit:g} s) or give a warm start"
+        )
+    raise SolverError(f"scenario {name!r}: HiGHS failed: {solution.model_status} "
+                      f"({status.message})")
+
+
+def _infeasible_message(sc: Scenario, witness: InfeasibleWitness) -> str:
+    sub = to_string(witness.subformula, sc.signals)
+    where = ""
+    if witness.window is not None:
+        a, b = witness.window
+        dt = sc.dt
+        where = (f" at step {a} ({a * dt:g} s)" if a == b
+                 else f" over steps [{a}, {b}] ({a * dt:g}-{b * dt:g} s)")
+    return (
+        f"scenario {sc.name!r}: the specification cannot be met with rho >= "
+        f"{witness.rho_min:g}: the best achievable robustness is {witness.best_rho:.4g}, "
+        f"attained by {sub}{where}"
+    )

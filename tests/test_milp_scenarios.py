@@ -1,0 +1,114 @@
+"""Every built-in scenario plans (at a reduced horizon) and passes the exact re-check; the
+formulation options (value cuts, convex-hull region rows, symmetry breaking, constant M) never
+change the optimum; the figure is drawn."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from planners.errors import InfeasibleSpecError
+from planners.milp import plan_milp
+from planners.plot import plot_plan
+from planners.plot import region_roles
+from planners.scenario import load_scenario
+
+TOL = 1e-6
+
+# Reduced instances: stlpy horizons through their constants, the paper's windows shortened.
+SMALL = {
+    "reach-avoid": {"T": 8},
+    "either-or": {"T": 10, "dwell": 2, "latest": 8},
+    "narrow-passage": {"T": 9},
+    "multi-target": {"T": 7},
+    "random-multitarget": {"T": 7},
+    "stepping-stones": {"T": 6},
+    "door-puzzle": {"T": 9},
+    "go-to-goal": "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)",
+    "multi-waypoint": ("alw(not(X(1:2,t) in obstacle)) and ev_[1.5,2](X(1:2,t) in waypoint1)"
+                       " and ev_[3.5,4](X(1:2,t) in waypoint2)"),
+}
+
+
+def small(name):
+    sc = load_scenario(name)
+    value = SMALL[name]
+    if isinstance(value, str):
+        sc = dataclasses.replace(sc, spec=value)
+        if name == "multi-waypoint":  # these short windows cannot be met: maximise rho
+            sc = sc.with_options(objective="max-rho")
+        return sc
+    return sc.with_constants(**value)
+
+
+def recheck(plan, sc):
+    if plan.objective_kind == "max-rho":
+        assert abs(plan.solver_rho - plan.exact_rho) <= TOL
+    else:
+        assert plan.exact_rho >= plan.rho_min - TOL
+    x, u = plan.states, plan.inputs
+    np.testing.assert_allclose(x[1:], x[:-1] @ sc.system.A.T + u @ sc.system.B.T, atol=1e-7)
+    assert np.all(x >= sc.state_lower - 1e-7) and np.all(x <= sc.state_upper + 1e-7)
+    assert np.all(np.abs(u) <= np.maximum(-sc.input_lower, sc.input_upper) + 1e-7)
+
+
+@pytest.mark.parametrize("name", list(SMALL))
+def test_every_builtin_plans_and_rechecks(name):
+    sc = small(name)
+    plan = plan_milp(sc, time_limit=30)
+    assert plan.status.has_plan
+    recheck(plan, sc)
+    assert plan.model_size.n_binary > 0
+
+
+@pytest.mark.parametrize("name", ["go-to-goal", "either-or", "narrow-passage"])
+def test_formulation_options_keep_the_optimum(name):
+    sc = small(name)
+    reference = plan_milp(sc, mip_rel_gap=1e-7)
+    recheck(reference, sc)
+    variants = [
+        {"choice_cuts": False},
+        {"symmetry_breaking": True},
+        {"reachability": False},
+        {"big_m": 1000.0},
+        {"encoding": "standard"},
+    ]
+    if sc.options.objective == "min-input":
+        variants.append({"region_hull": True})
+    for options in variants:
+        plan = plan_milp(sc, mip_rel_gap=1e-7, **options)
+        recheck(plan, sc)
+        assert plan.objective == pytest.approx(reference.objective, rel=1e-6, abs=1e-6), options
+
+
+def test_impossible_waypoint_window_names_the_window():
+    sc = small("multi-waypoint").with_options(objective="min-input")
+    with pytest.raises(InfeasibleSpecError, match=r"best achievable robustness is -0\.2\b.*"
+                       r"over steps \[15, 20\] \(1\.5-2 s\)") as info:
+        plan_milp(sc)
+    assert info.value.best_rho == pytest.approx(-0.2, abs=TOL)
+    assert info.value.window == (15, 20)
+
+
+def test_value_cuts_close_the_goal_window_at_the_root():
+    # Without the cut the LP relaxation switches the goal off (bound 0); with it the root
+    # bound is the cheapest reachable window time and no branching is needed.
+    sc = dataclasses.replace(load_scenario("go-to-goal"),
+                             spec="ev_[15,20](X(1:2,t) in goal)")
+    plan = plan_milp(sc, horizon=200)
+    recheck(plan, sc)
+    assert plan.info["node_count"] <= 1
+    assert plan.info["choice_cuts"]["options"] == 51
+
+
+def test_region_roles_and_figure(tmp_path):
+    sc = load_scenario("go-to-goal")
+    assert region_roles(sc.formula, list(sc.regions)) == {"obstacle": "obstacle",
+                                                          "goal": "goal"}
+    plan = plan_milp(small("go-to-goal"))
+    path = tmp_path / "gtg.png"
+    fig = plot_plan(small("go-to-goal"), plan, path=path)
+    assert path.stat().st_size > 1000
+    assert len(fig.axes[0].patches) >= 4  # obstacle + margin, goal + margin, state box
