@@ -6,7 +6,18 @@ from planners.dynamics import double_integrator_2d
 from planners.dynamics import prediction_matrices
 from planners.dynamics import rollout
 from planners.dynamics import rollout_jax
+from planners.errors import InfeasibleSpecError
+from planners.milp import plan_milp
+from planners.mpc import run_mpc
+from planners.mpc_result import MpcResult
+from planners.mpc_result import MpcStatus
+from planners.mpc_result import StepFailure
+from planners.mpc_spec import MpcSpecError
+from planners.plan import Plan
+from planners.plan import PlanStatus
+from planners.plot_mpc import plot_mpc
 from planners.plot_tracking import plot_linear_vs_nonlinear
+from planners.scenario import Scenario
 from planners.tracking import LinearVsNonlinearResult
 from planners.tracking import PathDeviation
 from planners.tracking import TrackingSetup
@@ -21,12 +32,20 @@ from planners.unicycle import unicycle_step
 from planners.unicycle import unicycle_to_double_integrator
 
 __all__ = [
+    "InfeasibleSpecError",
     "LinearSystem",
     "LinearTrackingMPC",
     "LinearVsNonlinearResult",
     "ModelError",
+    "MpcResult",
+    "MpcSpecError",
+    "MpcStatus",
     "NonlinearTrackingMPC",
     "PathDeviation",
+    "Plan",
+    "PlanStatus",
+    "Scenario",
+    "StepFailure",
     "TrackingError",
     "TrackingSetup",
     "Unicycle",
@@ -34,10 +53,13 @@ __all__ = [
     "double_integrator_2d",
     "feedback_linearization",
     "linearization_rates",
+    "plan_milp",
     "plot_linear_vs_nonlinear",
+    "plot_mpc",
     "prediction_matrices",
     "rollout",
     "rollout_jax",
+    "run_mpc",
     "unicycle_step",
     "unicycle_to_double_integrator",
 ]
