@@ -3,6 +3,7 @@ errors, dtypes and the compile-once-per-structure cache."""
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import jax.numpy as jnp
@@ -18,7 +19,6 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax import robustness as robustness_module
 from stljax.errors import SignalError
 from stljax.formula import FalseF
 from stljax.formula import Implies
@@ -33,6 +33,9 @@ from stljax.horizon import horizon
 from stljax.regions import Polytope
 from stljax.robustness import robustness
 from stljax.robustness import robustness_trace
+
+# The package exports the function `robustness` under the module's name, so fetch the module.
+robustness_module = importlib.import_module("stljax.robustness")
 
 INF = math.inf
 
