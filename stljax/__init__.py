@@ -37,6 +37,9 @@ from stljax.results import VerificationResult
 from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import robustness
 from stljax.robustness import robustness_trace
+from stljax.smooth import smooth_robustness
+from stljax.smooth import smooth_robustness_trace
+from stljax.smooth_bound import smooth_error_bound
 from stljax.trajectories import TrajectoryFileError
 from stljax.trajectory_files import open_trajectories
 from stljax.verify import verify
@@ -79,6 +82,9 @@ __all__ = [
     "predicates",
     "robustness",
     "robustness_trace",
+    "smooth_error_bound",
+    "smooth_robustness",
+    "smooth_robustness_trace",
     "to_string",
     "until",
     "verify",

@@ -1,0 +1,493 @@
+"""Smooth (log-sum-exp) robustness of STL formulas: differentiable, batched, jit-compiled.
+
+The same formulas, shapes, batching, until conventions, truncated semantics and time ranges as
+the exact kernels of `stljax.robustness`, with every min and max replaced by its soft version
+at temperature ``beta`` (`stljax.smooth_windows`):
+
+    smax(x_1..x_k) = (1/beta) log sum_i exp(beta x_i),   smin(x) = -smax(-x).
+
+Two variants:
+
+* plain (``sound=False``): ``|smooth - exact| <= bound``;
+* sound (``sound=True``): every soft max is shifted down by ``log(k)/beta`` (``k`` its number
+  of terms), so ``exact - bound <= smooth <= exact``: a sound ``rho > 0`` proves the
+  specification holds.
+
+The formula is first put in negation normal form (`stljax.formula.nnf`), so every operator is
+monotone; release is evaluated as the dual algebra of until (min and max exchanged), never as
+a negation. Error bound (`smooth_error_bound`): every soft operation is 1-Lipschitz in the
+sup norm and adds at most ``log(k)/beta``, so
+
+    bound(phi) = C(phi, T) / beta,   C = max over root-to-leaf paths of sum log(k_op),
+
+with ``k_op`` the number of terms of each operation on the path: ``log(n)`` for an n-ary
+and/or, ``log(width)`` for always/eventually, ``O(log width)`` for until and release (see
+`stljax.smooth_bound`). Both variants converge to the exact robustness as ``beta → ∞``.
+
+Every operator, until and release included, is the log-sum-exp over exactly the terms of its
+exact min/max: soft until is ``smax over t' of smin(right(t'), smin left[t..t'])``
+(`stljax.smooth_windows`), so the value at a time is the same whichever times are evaluated
+(``trace[t]`` equals the value at ``t``). Windows cost O(T) whatever their width; until costs
+O(L w) for L evaluation times and w witness times (O(w) at the single time a planner needs).
+
+``beta`` is data (a traced scalar): annealing it does not recompile. `smooth_robustness_fn`
+returns the traceable function for use inside a caller's ``jit``/``grad``/``vmap``.
+
+>>> import numpy as np
+>>> from stljax.formula import Predicate, eventually
+>>> spec = eventually(Predicate((0,), (1.0,), 0.5), 0, 2)
+>>> x = np.array([[0.0], [1.0], [0.25]])
+>>> round(float(smooth_robustness(spec, x, beta=1e3)), 3)
+0.5
+>>> bool(smooth_robustness(spec, x, beta=10.0, sound=True) <= 0.5)
+True
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from stljax import smooth_windows as sw
+from stljax.errors import SignalError
+from stljax.formula import Formula
+from stljax.formula import nnf
+from stljax.robustness import UNTIL_CONVENTIONS
+from stljax.robustness import PlanNode
+from stljax.robustness import UntilConvention
+from stljax.robustness import build_plan
+from stljax.types import ArrayLike
+from stljax.types import Robustness
+from stljax.types import Trace
+
+#: How many times each jitted entry point was traced (a Python-side counter, for tests).
+_TRACE_COUNTS: collections.Counter[str] = collections.Counter()
+
+
+# ---------------------------------------------------------------------------------------------
+# The evaluator
+
+
+@dataclass
+class _SoftEvaluator:
+    """Evaluates NNF plan nodes over static time ranges with soft min/max.
+
+    Mirrors the exact evaluator of `stljax.robustness` (same time ranges, same padding).
+
+    Attributes:
+        flat: ``(B, T * n)`` view of the signals.
+        T: samples per signal; n: channels per sample.
+        weights: ``(n_formula, P)`` predicate coefficients; bounds: ``(P,)``; both already
+            multiplied by ``beta``: the evaluator works in scaled units (temperature 1,
+            `stljax.smooth_windows`).
+        ops: the soft operations of the variant.
+        strict: the strict until convention; truncate: the truncated semantics.
+    """
+
+    flat: jax.Array
+    T: int
+    n: int
+    weights: jax.Array
+    bounds: jax.Array
+    ops: sw.SoftOps
+    strict: bool
+    truncate: bool
+
+    @property
+    def batch(self) -> int:
+        return self.flat.shape[0]
+
+    def last(self, node: PlanNode) -> int:
+        return self.T - 1 if self.truncate else self.T - 1 - node.horizon
+
+    def full(self, length: int, value: float) -> jax.Array:
+        return jnp.full((self.batch, length), value, self.flat.dtype)
+
+    def evaluate(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        """``(B, hi - lo + 1)`` soft robustness of ``node`` at the times ``lo..hi``."""
+        return getattr(self, "_" + node.kind)(node, lo, hi)
+
+    def _true(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self.full(hi - lo + 1, jnp.inf)
+
+    def _false(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self.full(hi - lo + 1, -jnp.inf)
+
+    def _pred(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        n, B = self.n, self.batch
+        value = None
+        for c in node.channels:
+            plane = lax.slice(self.flat, (0, lo * n + c), (B, hi * n + c + 1), (1, n))
+            term = plane * self.weights[c, node.index]
+            value = term if value is None else value + term
+        return value - self.bounds[node.index]
+
+    def _predicates(self, nodes: list[PlanNode], lo: int, hi: int) -> jax.Array:
+        """``(B, L, k)`` values of predicates that read the same channels, in one pass."""
+        n, B = self.n, self.batch
+        index = np.array([node.index for node in nodes])
+        value = None
+        for c in nodes[0].channels:
+            plane = lax.slice(self.flat, (0, lo * n + c), (B, hi * n + c + 1), (1, n))
+            term = plane[:, :, None] * self.weights[c, index]
+            value = term if value is None else value + term
+        return value - self.bounds[index]
+
+    def _boolean(self, node: PlanNode, lo: int, hi: int, kind: sw.Kind) -> jax.Array:
+        """Soft min/max of the operands; predicate operands on the same channels are
+        evaluated together (fewer, larger operations: much quicker to compile)."""
+        groups: dict[tuple[int, ...], list[PlanNode]] = {}
+        others: list[PlanNode] = []
+        for child in node.children:
+            if child.kind == "pred":
+                groups.setdefault(child.channels, []).append(child)
+            else:
+                others.append(child)
+        if not groups or (len(node.children) == 2 and not others):
+            return self.ops.many([self.evaluate(c, lo, hi) for c in node.children], kind)
+        parts = [self._predicates(members, lo, hi) for members in groups.values()]
+        parts += [self.evaluate(c, lo, hi)[:, :, None] for c in others]
+        return self.ops.reduce(jnp.concatenate(parts, axis=-1), kind)[:, :, 0]
+
+    def _and(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._boolean(node, lo, hi, "min")
+
+    def _or(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._boolean(node, lo, hi, "max")
+
+    def _always(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._unary(node, lo, hi, "min")
+
+    def _eventually(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._unary(node, lo, hi, "max")
+
+    def _unary(self, node: PlanNode, lo: int, hi: int, kind: sw.Kind) -> jax.Array:
+        (child,) = node.children
+        ops = self.ops
+        length = hi - lo + 1
+        c_lo = lo + node.start
+        c_last = self.last(child)
+        c_hi = c_last if node.end is None else min(hi + node.end, c_last)
+        ident = sw.identity(kind, self.flat.dtype)
+        if c_lo > c_hi:  # every window is empty (truncated semantics only)
+            return self.full(length, ident)
+        x = self.evaluate(child, c_lo, c_hi)
+        m = x.shape[-1]
+        if length == 1:
+            return ops.reduce(x, kind)
+        if node.end is None:  # suffix soft min/max, to the last defined time
+            head = x[:, :length]
+            out = sw.lse_cumulative(head, kind, reverse=True)
+            if m > length:
+                out = sw.lse2(out, sw.lse_reduce(x[:, length:], kind), kind)
+            counts = np.maximum(m - np.arange(min(m, length)), 0)
+            return sw.pad_end(ops.finish(out, kind, counts), length, ident)
+        width = node.end - node.start + 1
+        x = sw.pad_end(x, length + width - 1, ident)
+        out = sw.lse_sliding(x, width, kind)
+        counts = np.clip(m - np.arange(length), 0, width)
+        return ops.finish(out, kind, counts)
+
+    def _until(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._binary(node, lo, hi, "max")
+
+    def _release(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._binary(node, lo, hi, "min")
+
+    def _binary(self, node: PlanNode, lo: int, hi: int, outer: sw.Kind) -> jax.Array:
+        left_node, right_node = node.children
+        a, b = node.start, node.end
+        length = hi - lo + 1
+        last = min(self.last(left_node), self.last(right_node))
+        e_hi = last if b is None else min(hi + b, last)
+        if lo + a > e_hi:  # every window is empty (truncated semantics only)
+            return self.full(length, sw.identity(outer, self.flat.dtype))
+        left = self.evaluate(left_node, lo, e_hi)
+        right = self.evaluate(right_node, lo + a, e_hi)
+        return _soft_until_arrays(left, right, a, b, length, self.strict, self.ops, outer)
+
+
+def _soft_until_arrays(
+    left: jax.Array, right: jax.Array, a: int, b: int | None, length: int, strict: bool,
+    ops: sw.SoftOps, outer: sw.Kind,
+) -> jax.Array:
+    """Soft until (``outer="max"``) or release (``"min"``) ``[a, b]`` at ``length`` times.
+
+    Same arguments and layout as the exact ``_until_arrays`` of `stljax.robustness`:
+    ``left`` ``(B, m)`` at times ``lo..``, ``right`` ``(B, m - a)`` at times ``lo + a..``.
+    """
+    width = right.shape[-1] - 1 if b is None else b - a
+    return sw.soft_until(left, right, a, width, length, ops, strict=strict, outer=outer)
+
+
+# ---------------------------------------------------------------------------------------------
+# Traceable core and jitted entry points
+
+
+def _predicate_arrays(predicates, n_channels: int, dtype) -> tuple[np.ndarray, np.ndarray]:
+    weights = np.zeros((n_channels, len(predicates)), dtype=dtype)
+    bounds = np.zeros((len(predicates),), dtype=dtype)
+    for p, pred in enumerate(predicates):
+        weights[list(pred.channels), p] = pred.coefficients
+        bounds[p] = pred.bound
+    return weights, bounds
+
+
+def _soft_evaluate(
+    plan: PlanNode, signal: jax.Array, weights: jax.Array, bounds: jax.Array, beta: jax.Array,
+    lo: int, hi: int, *, sound: bool, strict: bool, truncate: bool,
+) -> jax.Array:
+    """``(B, hi - lo + 1)`` soft robustness of an NNF ``plan`` on ``(B, T, n)`` signals."""
+    B, T, n = signal.shape
+    ev = _SoftEvaluator(
+        flat=signal.reshape(B, T * n), T=T, n=n, weights=weights * beta, bounds=bounds * beta,
+        ops=sw.SoftOps(sound), strict=strict, truncate=truncate,
+    )
+    return ev.evaluate(plan, lo, hi) / beta
+
+
+def _flatten_batch(signal: jax.Array) -> jax.Array:
+    T, n = signal.shape[-2:]
+    return signal.reshape((math.prod(signal.shape[:-2]), T, n))
+
+
+def _at(signal, weights, bounds, beta, *, plan, t, sound, strict, truncate) -> jax.Array:
+    flat = _flatten_batch(signal)
+    beta = jnp.asarray(beta, flat.dtype)
+    rho = _soft_evaluate(plan, flat, weights, bounds, beta, t, t, sound=sound, strict=strict,
+                         truncate=truncate)
+    has_nan = jnp.isnan(flat).any(axis=(1, 2))
+    rho = jnp.where(has_nan, jnp.asarray(jnp.nan, rho.dtype), rho[:, 0])
+    return rho.reshape(signal.shape[:-2])
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "t", "sound", "strict", "truncate"))
+def _smooth_at(signal, weights, bounds, beta, *, plan, t, sound, strict, truncate):
+    _TRACE_COUNTS["smooth_robustness"] += 1
+    return _at(signal, weights, bounds, beta, plan=plan, t=t, sound=sound, strict=strict,
+               truncate=truncate)
+
+
+@functools.partial(jax.jit, static_argnames=("plan", "sound", "strict", "truncate"))
+def _smooth_trace(signal, weights, bounds, beta, *, plan, sound, strict, truncate):
+    _TRACE_COUNTS["smooth_robustness_trace"] += 1
+    flat = _flatten_batch(signal)
+    T = flat.shape[1]
+    hi = T - 1 if truncate else T - 1 - plan.horizon
+    beta = jnp.asarray(beta, flat.dtype)
+    rho = _soft_evaluate(plan, flat, weights, bounds, beta, 0, hi, sound=sound, strict=strict,
+                         truncate=truncate)
+    return rho.reshape(signal.shape[:-2] + (hi + 1,))
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation and the public functions
+
+
+def _check_until(until: object) -> bool:
+    if until not in UNTIL_CONVENTIONS:
+        raise ValueError(f"until must be one of {UNTIL_CONVENTIONS}, got {until!r}")
+    return until == "strict"
+
+
+def _check_beta(beta: object) -> None:
+    """Reject a concrete non-positive or non-finite temperature (traced values pass)."""
+    if isinstance(beta, jax.core.Tracer):
+        return
+    try:
+        value = np.asarray(beta, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"beta must be a positive number, got {beta!r}") from None
+    if value.shape != () or not (np.isfinite(value) and value > 0):
+        raise ValueError(f"beta must be a positive, finite scalar, got {beta!r}")
+
+
+def _as_signal(signal: ArrayLike) -> jax.Array:
+    if isinstance(signal, jax.Array | np.ndarray):
+        dtype = np.dtype(signal.dtype)
+    else:
+        try:
+            dtype = np.asarray(signal).dtype
+        except (ValueError, TypeError) as exc:
+            raise SignalError(f"signal is not a numeric array: {exc}") from None
+    if dtype.kind not in "biuf":
+        raise SignalError(f"signal must be a real numeric array, got dtype {dtype}")
+    if dtype.kind in "biu":
+        return jnp.asarray(signal, dtype=jnp.result_type(float))
+    return jnp.asarray(signal)
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    plan: PlanNode
+    weights: np.ndarray
+    bounds: np.ndarray
+    strict: bool
+
+
+def _prepare_formula(formula: Formula, until: object, n_channels: int | None, dtype
+                     ) -> _Prepared:
+    strict = _check_until(until)
+    if not isinstance(formula, Formula):
+        raise TypeError(f"expected a Formula, got {type(formula).__name__}")
+    plan, preds = build_plan(nnf(formula))
+    needed = max((p.n_channels for p in preds), default=0)
+    if n_channels is not None and n_channels < needed:
+        raise SignalError(
+            f"formula reads channel {needed - 1}, so it needs {needed} channels, but the "
+            f"signal has {n_channels}"
+        )
+    weights, bounds = _predicate_arrays(preds, needed, np.dtype(dtype))
+    return _Prepared(plan, weights, bounds, strict)
+
+
+def _prepare(formula: Formula, signal: ArrayLike, until: object, beta: object
+             ) -> tuple[_Prepared, jax.Array]:
+    _check_beta(beta)
+    x = _as_signal(signal)
+    if x.ndim < 2:
+        raise SignalError(
+            f"signal must have shape (..., T, n) with at least 2 dimensions, got shape {x.shape}"
+        )
+    prep = _prepare_formula(formula, until, x.shape[-1], x.dtype)
+    return prep, x
+
+
+def _check_length(plan: PlanNode, T: int, t: int, truncate: bool) -> None:
+    if isinstance(t, bool) or not isinstance(t, int | np.integer):
+        raise SignalError(f"t must be an integer time step, got {t!r}")
+    if truncate:
+        if not 0 <= t < T:
+            raise SignalError(f"t must be in [0, T-1] = [0, {T - 1}], got {t}")
+        return
+    if t < 0:
+        raise SignalError(f"t must be >= 0, got {t}")
+    required = t + plan.horizon + 1
+    if T < required:
+        raise SignalError(
+            f"robustness at t={t} needs at least {required} samples (horizon {plan.horizon}), "
+            f"but the signal has T={T}; pass truncate=True for the truncated semantics"
+        )
+
+
+def smooth_robustness(
+    formula: Formula,
+    signal: ArrayLike,
+    t: int = 0,
+    *,
+    beta: float | jax.Array = 10.0,
+    sound: bool = False,
+    until: UntilConvention = "inclusive",
+    truncate: bool = False,
+) -> Robustness:
+    """Smooth robustness of ``formula`` at time step ``t`` of each signal of a batch.
+
+    Args:
+        formula: any formula (time in steps).
+        signal: ``(..., T, n)`` array, in the unit of the predicates (see
+            `stljax.robustness.robustness`).
+        t: evaluation time step; without ``truncate`` the signal needs
+            ``T >= t + horizon(formula) + 1`` samples.
+        beta: temperature, a positive scalar in 1/(signal unit) (data: a new value does not
+            recompile). Larger is closer to the exact robustness.
+        sound: the sound variant (never above the exact robustness).
+        until: ``"inclusive"`` or ``"strict"``, as for the exact kernels.
+        truncate: the truncated semantics of the exact kernels.
+
+    Returns:
+        ``(...)`` smooth robustness in the signal dtype; NaN for a trajectory with a NaN.
+        ``|result - exact| <= smooth_error_bound(formula, beta, T)`` (``sound``: and
+        ``result <= exact``).
+
+    Raises:
+        SignalError: as `stljax.robustness.robustness`.
+        ValueError: ``beta`` not a positive finite scalar, or an unknown ``until``.
+    """
+    prep, x = _prepare(formula, signal, until, beta)
+    _check_length(prep.plan, x.shape[-2], t, truncate)
+    return _smooth_at(x, jnp.asarray(prep.weights), jnp.asarray(prep.bounds), beta,
+                      plan=prep.plan, t=int(t), sound=bool(sound), strict=prep.strict,
+                      truncate=bool(truncate))
+
+
+def smooth_robustness_trace(
+    formula: Formula,
+    signal: ArrayLike,
+    *,
+    beta: float | jax.Array = 10.0,
+    sound: bool = False,
+    until: UntilConvention = "inclusive",
+    truncate: bool = False,
+) -> Trace:
+    """Smooth robustness at every time where it is defined.
+
+    Args:
+        formula, signal, beta, sound, until, truncate: as `smooth_robustness`.
+
+    Returns:
+        ``(..., T - horizon(formula))`` trace (``(..., T)`` with ``truncate``).
+
+    Raises:
+        SignalError, ValueError: as `smooth_robustness`.
+    """
+    prep, x = _prepare(formula, signal, until, beta)
+    T = x.shape[-2]
+    required = 1 if truncate else prep.plan.horizon + 1
+    if T < required:
+        raise SignalError(
+            f"a robustness trace needs at least {required} samples (horizon "
+            f"{prep.plan.horizon}), but the signal has T={T}"
+            + ("" if truncate else "; pass truncate=True for the truncated semantics")
+        )
+    return _smooth_trace(x, jnp.asarray(prep.weights), jnp.asarray(prep.bounds), beta,
+                         plan=prep.plan, sound=bool(sound), strict=prep.strict,
+                         truncate=bool(truncate))
+
+
+def smooth_robustness_fn(
+    formula: Formula,
+    *,
+    t: int = 0,
+    sound: bool = False,
+    until: UntilConvention = "inclusive",
+    truncate: bool = False,
+    dtype: object = None,
+) -> Callable[[jax.Array, jax.Array], jax.Array]:
+    """The traceable function ``(signal (..., T, n), beta) -> (...)`` of `smooth_robustness`.
+
+    For use inside a caller's ``jax.jit`` / ``jax.grad`` / ``jax.vmap`` (a planner's loss):
+    the formula's structure is fixed here, the predicate numbers are constants of the
+    function, and nothing is validated at call time except the signal length.
+
+    Args:
+        formula: the specification.
+        t: evaluation time step.
+        sound, until, truncate: as `smooth_robustness`.
+        dtype: dtype of the predicate coefficients (default: float64 if x64 is on).
+    """
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    prep = _prepare_formula(formula, until, None, dtype)
+    weights, bounds = prep.weights, prep.bounds
+    needed = weights.shape[0]
+
+    def rho(signal: jax.Array, beta: jax.Array) -> jax.Array:
+        signal = jnp.asarray(signal)
+        if signal.ndim < 2 or signal.shape[-1] < needed:
+            raise SignalError(
+                f"signal must have shape (..., T, n >= {needed}), got {tuple(signal.shape)}"
+            )
+        _check_length(prep.plan, signal.shape[-2], t, truncate)
+        w = jnp.asarray(weights, signal.dtype)
+        b = jnp.asarray(bounds, signal.dtype)
+        return _at(signal, w, b, beta, plan=prep.plan, t=int(t), sound=bool(sound),
+                   strict=prep.strict, truncate=bool(truncate))
+
+    return rho
