@@ -12,6 +12,8 @@ Also a script: ``python benchmarks/bench_milp.py [--full | --issue] [--time-limi
 [--variants A,B] [NAME ...]`` prints one table row per (scenario, variant) with status,
 objective, gap, times and sizes, and the ratio of the standard encoding's solve time to ours
 (``--issue``: the sizes quoted in issue 5, e.g. ``narrow-passage@21``, ``go-to-goal@200``).
+``--formulations NAME`` compares the formulation measures (tight M, reachable bounds, value
+cuts, convex-hull rows, symmetry breaking, a gradient warm start) on one scenario.
 """
 
 from __future__ import annotations
@@ -169,6 +171,45 @@ def _format(row: dict) -> str:
             f"rows={row['rows']:5d} nodes={row['nodes']}")
 
 
+# The formulation study of issue 5 on one scenario: each measure alone and together.
+FORMULATIONS = {
+    "stlpy standard (M=1e3)": {"encoding": "standard", "big_m": 1000.0},
+    "ours, M=1e3, no bounds/cuts": {"big_m": 1000.0, "reachability": False,
+                                    "choice_cuts": False},
+    "ours, tight M (box)": {"reachability": False, "choice_cuts": False},
+    "+ reachable bounds": {"choice_cuts": False},
+    "+ value cuts (default)": {},
+    "+ convex-hull goal rows": {"region_hull": True},
+    "+ symmetry breaking": {"symmetry_breaking": True},
+    "+ gradient warm start": {"warm_start": "gradient"},
+}
+
+
+def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
+    """Each formulation measure on one scenario (``--formulations NAME``)."""
+    from planners.milp import plan_milp
+
+    sc = scenario(name, full)
+    warm = None
+    for label, options in FORMULATIONS.items():
+        options = dict(options)
+        if options.get("warm_start") == "gradient":
+            from planners.gradient import plan_gradient
+
+            start = time.perf_counter()
+            warm = plan_gradient(sc)
+            print(f"  (gradient plan: exact rho {warm.exact_rho:.4g}, sum|u| "
+                  f"{warm.input_l1:.4g}, {time.perf_counter() - start:.1f} s)")
+            options["warm_start"] = warm
+        plan = plan_milp(sc, time_limit=time_limit, **options)
+        bound = plan.info.get("dual_bound")
+        print(f"{label:30s} {str(plan.status):10s} obj={plan.objective:9.5g} "
+              f"bound={bound if bound is None else round(bound, 5)!s:>9s} "
+              f"gap={100 * (plan.mip_gap or 0):6.3g}% build={plan.build_time:5.2f}s "
+              f"solve={plan.solve_time:6.2f}s bin={plan.model_size.n_binary:5d} "
+              f"rows={plan.model_size.n_rows:5d} nodes={plan.info['node_count']}", flush=True)
+
+
 def main(argv: list[str]) -> int:
     full = "--full" in argv or FULL
     limit = TIME_LIMIT
@@ -182,6 +223,9 @@ def main(argv: list[str]) -> int:
             variants = next(it).split(",")
         elif arg == "--issue":
             names.extend(ISSUE)
+        elif arg == "--formulations":
+            run_formulations(next(it), full=True, time_limit=limit)
+            return 0
         elif not arg.startswith("--"):
             names.append(arg)
     names = names or list(SCENARIOS)

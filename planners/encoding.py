@@ -26,6 +26,15 @@ continuous column rho (max-rho problem: maximise rho). Requirements carry an *ac
   ``p_never + sum_{k > t'} p_k``;
 * true: nothing; false: the activation must be 0.
 
+Choices are kept small before any binary exists: ``F (a | b)`` and ``a | F b`` become one choice
+over (operand, time); an option whose robustness the bounds put below the margin is dropped,
+and an instance that one option satisfies for every signal within the bounds needs no row at
+all (`SpecEncoder` ``prune``); an instance left with one option needs no binary. Optional,
+measured in ``benchmarks/bench_milp.py``: lexicographic symmetry breaking of disjunctions of
+predicates, and convex-hull (perspective) rows for region options instead of big-M. Root-level
+eventually windows are recorded (`SpecEncoder.choices`) for the value cuts of
+`planners.milp_model`.
+
 Every construct is vectorised over all the times at which a node is needed.
 """
 

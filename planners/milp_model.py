@@ -223,7 +223,8 @@ class MilpModel:
             integrality = np.zeros(arrays.n_cols, dtype=np.int32)
             integrality[self.integer_cols] = 1
             lp.integrality_ = [highspy.HighsVarType(int(v)) for v in integrality]
-        self._check(self.highs.passModel(lp), "passModel")
+        # A warning (e.g. entries below 1e-9 that HiGHS drops) is not an error.
+        self._check(self.highs.passModel(lp), "passModel", allow_warning=True)
         self.col_lower = arrays.col_lower.copy()
         self.col_upper = arrays.col_upper.copy()
         n_states = layout.state_cols.size

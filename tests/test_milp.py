@@ -360,3 +360,10 @@ def test_change_bounds_and_mps(tmp_path):
     assert path.read_text().startswith("NAME")
     with pytest.raises(ValueError, match="lower bound"):
         model.change_col_bounds([0], 1.0, 0.0)
+
+
+def test_thread_counts_give_the_same_plan():
+    sc = integrator(And((Eventually(ge(2.0), 2, 4), Always(Or((ge(1.0), le(-1.0))), 1, 4))),
+                    objective="min-input")
+    objectives = {threads: plan_milp(sc, threads=threads).objective for threads in (1, 2, None)}
+    assert max(objectives.values()) - min(objectives.values()) <= 1e-7

@@ -64,11 +64,11 @@ def run_case(formula, extra, x0, encoding):
     best = plan.exact_rho
     rho_min = best / 2 if best > 0 else 0.0
     feasible = scenario(formula, T, x0, "min-input", rho_min)
-    if best >= 0:
+    if abs(best) <= TOL:  # rho* = 0 up to rounding: feasible or not, both are right
+        return
+    if best > 0:
         q = plan_milp(feasible, encoding=encoding)
         assert q.exact_rho >= rho_min - TOL
-    elif best > -TOL:  # rho* = 0 up to rounding: either answer is right
-        return
     else:
         with pytest.raises(InfeasibleSpecError) as info:
             plan_milp(feasible, encoding=encoding)
@@ -113,7 +113,7 @@ def test_random_formulas_formulation_options_keep_the_optimum(formula, x0):
         best = plan_milp(scenario(formula, T, x0, "max-rho")).exact_rho
     except InfeasibleSpecError:
         return
-    if not np.isfinite(best) or best < 0:
+    if not np.isfinite(best) or best <= TOL:
         return
     sc = scenario(formula, T, x0, "min-input", best / 2)
     plain = plan_milp(sc, mip_rel_gap=1e-8, choice_cuts=False)
