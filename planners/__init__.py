@@ -1,5 +1,7 @@
 """planners: STL planning for linear and unicycle vehicle models (MILP, MPC, gradient)."""
 
+from planners.compare import Comparison
+from planners.compare import compare_planners
 from planners.dynamics import LinearSystem
 from planners.dynamics import ModelError
 from planners.dynamics import double_integrator_2d
@@ -7,6 +9,8 @@ from planners.dynamics import prediction_matrices
 from planners.dynamics import rollout
 from planners.dynamics import rollout_jax
 from planners.errors import InfeasibleSpecError
+from planners.gradient import GradientOptions
+from planners.gradient import plan_gradient
 from planners.milp import plan_milp
 from planners.mpc import run_mpc
 from planners.mpc_result import MpcResult
@@ -30,8 +34,11 @@ from planners.unicycle import feedback_linearization
 from planners.unicycle import linearization_rates
 from planners.unicycle import unicycle_step
 from planners.unicycle import unicycle_to_double_integrator
+from planners.warmstart import warm_start_solution
 
 __all__ = [
+    "Comparison",
+    "GradientOptions",
     "InfeasibleSpecError",
     "LinearSystem",
     "LinearTrackingMPC",
@@ -50,9 +57,11 @@ __all__ = [
     "TrackingSetup",
     "Unicycle",
     "compare_linear_nonlinear",
+    "compare_planners",
     "double_integrator_2d",
     "feedback_linearization",
     "linearization_rates",
+    "plan_gradient",
     "plan_milp",
     "plot_linear_vs_nonlinear",
     "plot_mpc",
@@ -62,4 +71,5 @@ __all__ = [
     "run_mpc",
     "unicycle_step",
     "unicycle_to_double_integrator",
+    "warm_start_solution",
 ]

@@ -1,0 +1,68 @@
+"""Figure of a cross-check: the gradient and the MILP plans over the scenario's regions.
+
+Only `matplotlib.figure.Figure` (Agg, no pyplot, never ``show``), as `planners.plot`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from planners.compare import Comparison
+from planners.plot import draw_regions
+from planners.plot import region_roles
+
+STYLES = {"gradient": ("#d62728", "-"), "MILP": ("#1f77b4", "--"),
+          "MILP warm": ("#2ca02c", ":")}
+
+
+def plot_comparison(scenario, comparison: Comparison, *, path: str | Path | None = None,
+                    channels: tuple[int, int] = (0, 1)) -> Figure:
+    """Both plans (and the warm-started MILP's, when it differs) over the regions.
+
+    Args:
+        scenario: the `planners.scenario.Scenario` compared.
+        comparison: the `planners.compare.Comparison`.
+        path: where to save the figure (format from the suffix), or None.
+        channels: the two signal channels drawn (positions).
+
+    Returns:
+        The `matplotlib.figure.Figure`.
+    """
+    fig = Figure(figsize=(6.4, 5.6), layout="constrained")
+    ax = fig.subplots()
+    roles = dict(region_roles(scenario.formula, list(scenario.regions)))
+    roles.update({k: v for k, v in scenario.roles.items() if v != "region"})
+    draw_regions(ax, scenario.regions, roles)
+    i, j = channels
+    plans = [("gradient", comparison.gradient), ("MILP", comparison.milp)]
+    warm = comparison.milp_warm
+    if warm is not None and comparison.milp is not None and not np.allclose(
+            warm.signal, comparison.milp.signal, atol=1e-6):
+        plans.append(("MILP warm", warm))
+    for label, plan in plans:
+        if plan is None:
+            continue
+        color, style = STYLES[label]
+        xy = np.asarray(plan.signal)[:, [i, j]]
+        ax.plot(xy[:, 0], xy[:, 1], style, color=color, lw=1.5, zorder=4,
+                label=f"{label}: rho = {plan.exact_rho:.3g}")
+        ax.plot(xy[:, 0], xy[:, 1], ".", color=color, ms=3, zorder=4)
+    start = np.asarray(comparison.gradient.signal)[0, [i, j]]
+    ax.plot(*start, "o", color="black", ms=6, zorder=5, label="start")
+    ax.autoscale_view()
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel(f"{scenario.signals[i]}")
+    ax.set_ylabel(f"{scenario.signals[j]}")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(loc="best", fontsize=7)
+    dist = comparison.distance_max
+    title = f"{scenario.name} ({comparison.objective})"
+    if np.isfinite(dist):
+        title += f": max distance {dist:.3g}"
+    ax.set_title(title, fontsize=9)
+    if path is not None:
+        fig.savefig(path, dpi=130)
+    return fig
