@@ -40,7 +40,6 @@ import math
 import numbers
 import time
 from dataclasses import dataclass
-from dataclasses import replace
 
 import jax
 import jax.numpy as jnp
@@ -461,8 +460,3 @@ def smooth_rho_of_plan(plan: Plan, *, beta: float, sound: bool = False) -> float
     with jax.enable_x64(True):
         return float(smooth_robustness(plan.spec, np.asarray(plan.signal, np.float64),
                                        beta=beta, sound=sound))
-
-
-def with_options(options: GradientOptions | None = None, **changes) -> GradientOptions:
-    """``options`` (default `GradientOptions()`) with some fields changed."""
-    return replace(GradientOptions() if options is None else options, **changes)

@@ -21,8 +21,9 @@ sup norm and adds at most ``log(k)/beta``, so
     bound(phi) = C(phi, T) / beta,   C = max over root-to-leaf paths of sum log(k_op),
 
 with ``k_op`` the number of terms of each operation on the path: ``log(n)`` for an n-ary
-and/or, ``log(width)`` for always/eventually, ``O(log width)`` for until and release (see
-`stljax.smooth_bound`). Both variants converge to the exact robustness as ``beta → ∞``.
+and/or, ``log(width)`` for always/eventually, ``log(b + 2) + log(b - a + 1)`` for until and
+release over ``[a, b]`` (see `stljax.smooth_bound`). Both variants converge to the exact
+robustness as ``beta → ∞``, uniformly at rate ``1/beta``.
 
 Every operator, until and release included, is the log-sum-exp over exactly the terms of its
 exact min/max: soft until is ``smax over t' of smin(right(t'), smin left[t..t'])``

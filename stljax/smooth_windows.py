@@ -161,12 +161,6 @@ def pad_end(x: jax.Array, length: int, value: float | jax.Array) -> jax.Array:
     return jnp.concatenate([x, fill], axis=-1)
 
 
-def shift_right(x: jax.Array, value: float | jax.Array) -> jax.Array:
-    """``x`` moved one step later along the last axis, ``value`` entering at the start."""
-    fill = jnp.full(x.shape[:-1] + (1,), value, x.dtype)
-    return jnp.concatenate([fill, x[..., :-1]], axis=-1)
-
-
 def associative_cumulative(
     x: jax.Array, op: BinaryOp, *, reverse: bool = False, method: ScanMethod = "sequential"
 ) -> jax.Array:

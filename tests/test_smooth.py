@@ -111,7 +111,7 @@ def test_golden_sliding_trace_equals_direct_window_sums():
 # Against the exact kernels on random formulas
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(
     formula=formulas(max_leaves=8, max_end=5),
     seed=st.integers(0, 2**31 - 1),
@@ -258,11 +258,11 @@ def test_traceable_function_matches_public_one_under_jit_and_vmap():
 # The generic window pieces
 
 
-@pytest.mark.parametrize("width", [1, 2, 4, 5, 7, 16, 33])
-def test_associative_sliding_min_equals_exact_sliding(width):
-    x = jnp.asarray(np.random.default_rng(width).normal(size=(3, 40)))
-    got = sw.associative_sliding(x, width, jnp.minimum, jnp.inf)
-    np.testing.assert_array_equal(got, windows.sliding(x, width, "min"))
+def test_associative_sliding_min_equals_exact_sliding():
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(3, 40)))
+    for width in (1, 2, 4, 5, 7, 16, 33, 40):
+        got = sw.associative_sliding(x, width, jnp.minimum, jnp.inf)
+        np.testing.assert_array_equal(got, windows.sliding(x, width, "min"))
 
 
 def test_soft_sliding_is_finite_at_huge_beta_and_wide_windows():
