@@ -64,6 +64,7 @@ from stljax.formula import nnf
 from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import PlanNode
 from stljax.robustness import UntilConvention
+from stljax.robustness import _as_signal
 from stljax.robustness import build_plan
 from stljax.types import ArrayLike
 from stljax.types import Robustness
@@ -309,21 +310,6 @@ def _check_beta(beta: object) -> None:
         raise ValueError(f"beta must be a positive number, got {beta!r}") from None
     if value.shape != () or not (np.isfinite(value) and value > 0):
         raise ValueError(f"beta must be a positive, finite scalar, got {beta!r}")
-
-
-def _as_signal(signal: ArrayLike) -> jax.Array:
-    if isinstance(signal, jax.Array | np.ndarray):
-        dtype = np.dtype(signal.dtype)
-    else:
-        try:
-            dtype = np.asarray(signal).dtype
-        except (ValueError, TypeError) as exc:
-            raise SignalError(f"signal is not a numeric array: {exc}") from None
-    if dtype.kind not in "biuf":
-        raise SignalError(f"signal must be a real numeric array, got dtype {dtype}")
-    if dtype.kind in "biu":
-        return jnp.asarray(signal, dtype=jnp.result_type(float))
-    return jnp.asarray(signal)
 
 
 @dataclass(frozen=True)
