@@ -27,6 +27,7 @@ import pytest
 
 from planners.milp import build_model
 from planners.milp import plan_from_solution
+from planners.milp import plan_milp
 from planners.scenario import Scenario
 from planners.scenario import load_scenario
 
@@ -62,6 +63,7 @@ ISSUE = {
 
 # (label, keyword arguments of build_model, HiGHS threads)
 VARIANTS = {
+    "ours-lazy-1thr": ({"encoding": "strong", "big_m": "tight", "lazy": True}, 1),
     "ours-tight-1thr": ({"encoding": "strong", "big_m": "tight"}, 1),
     "ours-tight-2thr": ({"encoding": "strong", "big_m": "tight"}, 2),
     "ours-M1e3": ({"encoding": "strong", "big_m": 1000.0}, 1),
@@ -106,7 +108,35 @@ def test_build(benchmark, name, variant):
     assert model.size.n_rows > 0
 
 
-@pytest.mark.parametrize("variant", list(VARIANTS))
+def _gaps(sc: Scenario) -> dict:
+    max_rho = sc.options.objective == "max-rho"
+    return {"mip_rel_gap": 1e-6 if max_rho else 1e-4, "mip_abs_gap": 1e-7}
+
+
+def _check_plan(plan) -> None:
+    if plan.objective_kind == "max-rho":
+        assert abs(plan.solver_rho - plan.exact_rho) <= 1e-6
+    else:
+        assert plan.exact_rho >= plan.rho_min - 1e-6
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_solve_lazy(benchmark, name):
+    """`plan_milp` with lazy row generation (build and every round included)."""
+    benchmark.group = f"solve {name}"
+    sc = scenario(name)
+    plan = benchmark.pedantic(
+        plan_milp, args=(sc,), kwargs=dict(time_limit=TIME_LIMIT, threads=1, **_gaps(sc)),
+        rounds=1, iterations=1)
+    size = plan.model_size
+    benchmark.extra_info.update(
+        status=str(plan.status), objective=plan.objective, mip_gap=plan.mip_gap,
+        n_binary=size.n_binary, n_rows=size.n_rows, lazy=plan.info.get("lazy"))
+    assert plan.status.has_plan
+    _check_plan(plan)
+
+
+@pytest.mark.parametrize("variant", [v for v in VARIANTS if "lazy" not in VARIANTS[v][0]])
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_solve(benchmark, name, variant):
     benchmark.group = f"solve {name}"
@@ -117,20 +147,14 @@ def test_solve(benchmark, name, variant):
         return (build_model(sc, **kwargs),), {}
 
     def solve(model):
-        return model, model.solve(time_limit=TIME_LIMIT, threads=threads,
-                                  mip_rel_gap=1e-4 if sc.options.objective == "min-input"
-                                  else 1e-6, mip_abs_gap=1e-7)
+        return model, model.solve(time_limit=TIME_LIMIT, threads=threads, **_gaps(sc))
 
     model, solution = benchmark.pedantic(solve, setup=setup, rounds=1, iterations=1)
     _info(benchmark, model)
     benchmark.extra_info.update(status=str(solution.status), objective=solution.objective,
                                 mip_gap=solution.mip_gap, nodes=solution.node_count)
     assert solution.status.has_plan
-    plan = plan_from_solution(model, sc, solution)
-    if plan.objective_kind == "max-rho":
-        assert abs(plan.solver_rho - plan.exact_rho) <= 1e-6
-    else:
-        assert plan.exact_rho >= plan.rho_min - 1e-6
+    _check_plan(plan_from_solution(model, sc, solution))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -143,12 +167,14 @@ def run_table(names, *, full: bool, time_limit: float, variants=None) -> list[di
         sc = scenario(name, full)
         for label in variants or VARIANTS:
             kwargs, threads = VARIANTS[label]
+            if kwargs.get("lazy"):
+                rows.append(_lazy_row(name, sc, label, threads, time_limit))
+                print(_format(rows[-1]), flush=True)
+                continue
             start = time.perf_counter()
             model = build_model(sc, **kwargs)
             build = time.perf_counter() - start
-            sol = model.solve(time_limit=time_limit, threads=threads,
-                              mip_rel_gap=1e-4 if sc.options.objective == "min-input" else 1e-6,
-                              mip_abs_gap=1e-7)
+            sol = model.solve(time_limit=time_limit, threads=threads, **_gaps(sc))
             row = {"scenario": name, "T": model.layout.state_cols.shape[0] - 1,
                    "variant": label, "status": str(sol.status), "objective": sol.objective,
                    "gap": sol.mip_gap, "build_s": build, "solve_s": sol.solve_time,
@@ -159,6 +185,30 @@ def run_table(names, *, full: bool, time_limit: float, variants=None) -> list[di
             rows.append(row)
             print(_format(row), flush=True)
     return rows
+
+
+def _lazy_row(name: str, sc: Scenario, label: str, threads: int, time_limit: float) -> dict:
+    """A `run_table` row for `plan_milp` with lazy row generation (all rounds)."""
+    from planners.errors import SolverError
+
+    start = time.perf_counter()
+    try:
+        plan = plan_milp(sc, time_limit=time_limit, threads=threads, **_gaps(sc))
+    except SolverError as exc:
+        print(f"  {name}: {exc}")
+        return {"scenario": name, "T": sc.horizon, "variant": label, "status": "no plan",
+                "objective": None, "gap": None, "build_s": 0.0,
+                "solve_s": time.perf_counter() - start, "binary": 0, "continuous": 0,
+                "rows": 0, "nodes": "-"}
+    lazy = plan.info.get("lazy") or {}
+    objective = plan.objective if plan.objective_kind == "min-input" else -plan.objective
+    size = plan.model_size
+    return {"scenario": name, "T": plan.horizon, "variant": label, "status": str(plan.status),
+            "objective": objective, "gap": plan.mip_gap, "build_s": plan.build_time,
+            "solve_s": plan.solve_time, "binary": size.n_binary,
+            "continuous": size.n_continuous, "rows": size.n_rows,
+            "nodes": f"{plan.info['node_count']} rounds={lazy.get('rounds', 0)}",
+            "exact_rho": plan.exact_rho}
 
 
 def _format(row: dict) -> str:
@@ -182,13 +232,12 @@ FORMULATIONS = {
     "+ convex-hull goal rows": {"region_hull": True},
     "+ symmetry breaking": {"symmetry_breaking": True},
     "+ gradient warm start": {"warm_start": "gradient"},
+    "+ lazy row generation": {"lazy": True},
 }
 
 
 def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
     """Each formulation measure on one scenario (``--formulations NAME``)."""
-    from planners.milp import plan_milp
-
     sc = scenario(name, full)
     warm = None
     for label, options in FORMULATIONS.items():
@@ -201,6 +250,7 @@ def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
             print(f"  (gradient plan: exact rho {warm.exact_rho:.4g}, sum|u| "
                   f"{warm.input_l1:.4g}, {time.perf_counter() - start:.1f} s)")
             options["warm_start"] = warm
+        options.setdefault("lazy", False)
         plan = plan_milp(sc, time_limit=time_limit, **options)
         bound = plan.info.get("dual_bound")
         print(f"{label:30s} {str(plan.status):10s} obj={plan.objective:9.5g} "
@@ -230,14 +280,18 @@ def main(argv: list[str]) -> int:
             names.append(arg)
     names = names or list(SCENARIOS)
     rows = run_table(names, full=full, time_limit=limit, variants=variants)
-    print("\nsolve-time ratio stlpy-standard / ours-tight-1thr (same run):")
+    print("\nsolve-time ratio stlpy-standard / ours (same run):")
     for name in names:
-        ours = [r for r in rows if r["scenario"] == name and r["variant"] == "ours-tight-1thr"]
         base = [r for r in rows if r["scenario"] == name and r["variant"] == "stlpy-standard"]
-        if ours and base:
-            o, b = ours[0], base[0]
-            note = "" if b["status"] == "optimal" else f" (baseline {b['status']})"
-            print(f"  {name:18s} {b['solve_s'] / max(o['solve_s'], 1e-9):7.1f}x{note}")
+        if not base:
+            continue
+        b = base[0]
+        note = "" if b["status"] == "optimal" else f" (baseline {b['status']})"
+        for label in ("ours-tight-1thr", "ours-lazy-1thr"):
+            ours = [r for r in rows if r["scenario"] == name and r["variant"] == label]
+            if ours:
+                ratio = b["solve_s"] / max(ours[0]["solve_s"], 1e-9)
+                print(f"  {name:18s} {label:16s} {ratio:7.1f}x{note}")
     return 0
 
 

@@ -165,7 +165,7 @@ def compare_planners(
 def plan_value(plan: Plan, objective: str, input_weight: float) -> float:
     """The objective of a plan from its trajectory: ``exact rho - lambda sum|u|`` for
     max-rho (to maximise), ``sum|u|`` for min-input (to minimise). Computed the same way for
-    both planners (`Plan.objective` of MILP plans is HiGHS's minimised value)."""
+    both planners."""
     if objective == "max-rho":
         return float(plan.exact_rho - input_weight * plan.input_l1)
     return float(plan.input_l1)
@@ -194,11 +194,12 @@ def _checks(sc: Scenario, gradient: Plan, milp: Plan | None, milp_warm: Plan | N
                 f"{name}: the MILP's least input cost {best:.6g} exceeds the gradient plan's "
                 f"{grad:.6g}, which meets rho >= rho_min in the same model: a bug in a planner "
                 "or a kernel")
-        if warm_start.objective is not None and milp.objective is not None and (
-                warm_start.objective < milp.objective - tol):
+        milp_minimised = milp.objective if kind == "min-input" else -milp.objective
+        if warm_start.objective is not None and (
+                warm_start.objective < milp_minimised - tol):
             problems.append(
                 f"{name}: the polished warm start's objective {warm_start.objective:.6g} beats "
-                f"the MILP optimum {milp.objective:.6g} (HiGHS's minimised values)")
+                f"the MILP optimum {milp_minimised:.6g} (HiGHS's minimised values)")
     if optimal and milp_warm is not None and milp_warm.status is PlanStatus.OPTIMAL:
         a, b = plan_value(milp, kind, weight), plan_value(milp_warm, kind, weight)
         if abs(a - b) > 1e-4 * (1.0 + abs(a)):

@@ -27,6 +27,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -36,12 +37,16 @@ from planners.diagnosis import witness_from_plan
 from planners.errors import InfeasibleSpecError
 from planners.errors import InfeasibleWitness
 from planners.errors import SolverError
+from planners.milp_lazy import LazyOptions
+from planners.milp_lazy import solve_lazy
+from planners.milp_lazy import split_lazy
 from planners.milp_model import MilpModel
 from planners.milp_model import MilpSolution
 from planners.milp_model import build_milp
 from planners.plan import Plan
 from planners.plan import PlanStatus
 from planners.scenario import Scenario
+from stljax.formula import Formula
 from stljax.formula import nnf
 from stljax.printing import to_string
 
@@ -58,7 +63,8 @@ def build_model(
     input_weight: float | None = None, encoding: str = "strong", reachability: bool = True,
     choice_cuts: bool = True, region_hull: bool = False, symmetry_breaking: bool = False,
     fixed_states: np.ndarray | None = None, eval_times: np.ndarray | None = None,
-    truncate: bool = False, verbose: bool = False,
+    truncate: bool = False, verbose: bool = False, formula_nnf: Formula | None = None,
+    requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
 ) -> MilpModel:
     """Build (and pass to HiGHS) the MILP of a scenario without solving it.
 
@@ -77,6 +83,9 @@ def build_model(
         eval_times: signal indices at which the spec must hold (default ``[0]``).
         truncate: truncated semantics at the horizon's end instead of an error.
         verbose: HiGHS console output.
+        formula_nnf: encode this NNF formula instead of the scenario's (a part of it: the
+            base of lazy row generation, `planners.milp_lazy`).
+        requirements: further ``(NNF formula, signal indices)`` pairs (see `build_milp`).
     """
     sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
                                horizon=horizon, input_weight=input_weight)
@@ -92,9 +101,9 @@ def build_model(
     T = sc.horizon
     if horizon is None and sc.options.horizon is None:
         T = max(T + int(times.max()), fixed.shape[0] - 1, 1)
-    formula = nnf(sc.formula)
+    formula = nnf(sc.formula) if formula_nnf is None else formula_nnf
     if opts.objective == "min-input":
-        check_regions(formula, opts.rho_min, signals=sc.signals)
+        check_regions(nnf(sc.formula), opts.rho_min, signals=sc.signals)
     try:
         return build_milp(
             system.A, system.B, system.C, system.D, fixed, formula, T,
@@ -104,6 +113,7 @@ def build_model(
             big_m=opts.big_m, reachability=reachability, encoding=encoding,
             eval_times=times, truncate=truncate, choice_cuts=choice_cuts,
             region_hull=region_hull, symmetry_breaking=symmetry_breaking, verbose=verbose,
+            requirements=requirements,
         )
     except ValueError as exc:
         if isinstance(exc, InfeasibleSpecError):
@@ -119,7 +129,7 @@ def plan_milp(
     input_weight: float | None = None, warm_start: Plan | np.ndarray | None = None,
     encoding: str = "strong", reachability: bool = True, choice_cuts: bool = True,
     region_hull: bool = False, symmetry_breaking: bool = False, polish: bool = True,
-    diagnose: bool = True, verbose: bool = False,
+    diagnose: bool = True, lazy: bool | LazyOptions = True, verbose: bool = False,
 ) -> Plan:
     """Plan open loop over the whole horizon with HiGHS (see the module docstring).
 
@@ -143,15 +153,31 @@ def plan_milp(
         symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
         polish: fix the binaries and re-solve the LP after the MIP (exact 0/1 binaries).
         diagnose: on infeasibility, re-solve max-rho to name the failing sub-specification.
+        lazy: lazy row generation for root conjuncts ``G[a,b] psi`` with a branching body
+            (`planners.milp_lazy`; strong encoding): the same optimum with far fewer binaries.
+            True for the default `LazyOptions`, or options; False encodes every instance.
         verbose: HiGHS console output.
 
     Returns:
-        The `Plan` (``planner="milp"``).
+        The `Plan` (``planner="milp"``); with lazy row generation ``info["lazy"]`` holds the
+        rounds and the activated instances, and ``model_size`` is the final round's model.
 
     Raises:
         InfeasibleSpecError: the specification cannot be met (with ``rho >= rho_min``).
         SolverError: HiGHS stopped without any feasible plan, or failed.
     """
+    if lazy is not False and encoding == "strong":
+        lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
+        base, parts = split_lazy(
+            nnf(scenario.formula), scenario.with_options(horizon=horizon).horizon)
+        if parts:
+            return _plan_lazy(
+                scenario, base, parts, lazy_options, objective=objective, rho_min=rho_min,
+                big_m=big_m, horizon=horizon, time_limit=time_limit, threads=threads,
+                mip_rel_gap=mip_rel_gap, mip_abs_gap=mip_abs_gap, input_weight=input_weight,
+                warm_start=warm_start, reachability=reachability, choice_cuts=choice_cuts,
+                region_hull=region_hull, symmetry_breaking=symmetry_breaking, polish=polish,
+                diagnose=diagnose, verbose=verbose)
     start = time.perf_counter()
     model = build_model(scenario, objective=objective, rho_min=rho_min, big_m=big_m,
                         horizon=horizon, input_weight=input_weight, encoding=encoding,
@@ -179,12 +205,62 @@ def plan_milp(
     return plan_from_solution(model, sc, solution, build_time=build_time)
 
 
-def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolution, *,
-                       build_time: float = 0.0, eval_times: np.ndarray | None = None,
-                       truncate: bool = False) -> Plan:
-    """Turn a feasible `MilpSolution` of ``model`` into a `Plan` (exact rho recomputed)."""
-    if solution.values is None:
-        raise SolverError(f"no feasible solution to turn into a plan ({solution.model_status})")
+def _plan_lazy(scenario: Scenario, base, parts, lazy_options: LazyOptions, *, objective,
+               rho_min, big_m, horizon, time_limit, threads, mip_rel_gap, mip_abs_gap,
+               input_weight, warm_start, reachability, choice_cuts, region_hull,
+               symmetry_breaking, polish, diagnose, verbose) -> Plan:
+    """`plan_milp` by lazy row generation (`planners.milp_lazy.solve_lazy`)."""
+    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
+                               horizon=horizon, input_weight=input_weight,
+                               time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap)
+    opts = sc.options
+    rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
+    inputs0 = None
+    if warm_start is not None:
+        inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
+
+    def build(requirements):
+        return build_model(sc, reachability=reachability, choice_cuts=choice_cuts,
+                           region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+                           verbose=verbose, formula_nnf=base, requirements=requirements)
+
+    def solve(model: MilpModel, seconds_left: float | None) -> MilpSolution:
+        return model.solve(
+            time_limit=seconds_left, threads=opts.threads,
+            mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
+            mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
+            warm_start=inputs0, polish=polish)
+
+    def threshold(model: MilpModel, solution: MilpSolution) -> float:
+        if opts.objective == "min-input":
+            return float(opts.rho_min)
+        constant = model.info.extra.get("constant_rho")
+        return float(solution.values[model.layout.rho_col]) if constant is None else constant
+
+    result = solve_lazy(build, solve, parts, lambda m, s: plan_signal(m, sc, s)[2], threshold,
+                        time_limit=opts.time_limit, options=lazy_options)
+    solution = result.solution
+    if not result.complete:
+        if solution.values is None:
+            _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
+                       threads=opts.threads, encoding="strong", verbose=verbose)
+        if result.rounds < lazy_options.max_rounds:
+            raise SolverError(
+                f"scenario {sc.name!r}: the time limit ({opts.time_limit:g} s) ran out after "
+                f"{result.rounds} rounds of lazy row generation, before a plan met every "
+                "instance of the always-conjuncts; raise the time limit or pass lazy=False")
+        return plan_milp(sc, lazy=False, reachability=reachability, choice_cuts=choice_cuts,
+                         region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+                         polish=polish, diagnose=diagnose, warm_start=warm_start,
+                         mip_abs_gap=mip_abs_gap, verbose=verbose)
+    plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
+    info = dict(plan.info, lazy=result.summary(parts))
+    return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
+
+
+def plan_signal(model: MilpModel, scenario: Scenario, solution: MilpSolution):
+    """``(states, inputs, signal)`` of a feasible solution: ``(N+1, n)``, ``(N_u, m)`` and
+    ``(N+1, n_signals)`` with ``y_t = C x_t + D u_t``."""
     lay = model.layout
     x = solution.values
     states = x[lay.state_cols]
@@ -193,7 +269,19 @@ def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolut
     n_samples = states.shape[0]
     u_sig = np.zeros((n_samples, system.n_inputs))
     u_sig[: min(n_samples, inputs.shape[0])] = inputs[:n_samples]
-    signal = states @ system.C.T + u_sig @ system.D.T
+    return states, inputs, states @ system.C.T + u_sig @ system.D.T
+
+
+def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolution, *,
+                       build_time: float = 0.0, eval_times: np.ndarray | None = None,
+                       truncate: bool = False) -> Plan:
+    """Turn a feasible `MilpSolution` of ``model`` into a `Plan` (exact rho recomputed)."""
+    if solution.values is None:
+        raise SolverError(f"no feasible solution to turn into a plan ({solution.model_status})")
+    lay = model.layout
+    x = solution.values
+    states, inputs, signal = plan_signal(model, scenario, solution)
+    system = scenario.system
     times = np.asarray([0] if eval_times is None else eval_times, np.int64)
     exact = exact_robustness(scenario.formula, signal, times, truncate=truncate)
     opts = scenario.options
@@ -220,9 +308,13 @@ def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolut
         "choice_cuts": model.info.extra.get("choice_cuts"),
         "eval_times": times.tolist(),
     }
+    # HiGHS minimises; a max-rho plan reports the maximised rho - lambda sum|u|.
+    objective = float(solution.objective)
+    if model.info.objective == "max-rho":
+        objective = -objective
     return Plan(
         states=states, inputs=inputs, signal=signal, dt=system.dt, spec=scenario.formula,
-        objective_kind=model.info.objective, objective=float(solution.objective),
+        objective_kind=model.info.objective, objective=objective,
         solver_rho=solver_rho, exact_rho=exact, rho_min=rho_min, status=solution.status,
         mip_gap=solution.mip_gap, build_time=float(build_time or model.info.build_time),
         solve_time=float(solution.solve_time), model_size=model.size, planner="milp",

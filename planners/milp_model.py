@@ -438,6 +438,7 @@ def build_milp(
     eval_times: np.ndarray | None = None, truncate: bool = False, choice_cuts: bool = True,
     region_hull: bool = False, symmetry_breaking: bool = False, verbose: bool = False,
     rho_bounds: tuple[float, float] | None = None,
+    requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
 ) -> MilpModel:
     """Assemble and pass to HiGHS the MILP of an STL planning problem.
 
@@ -463,6 +464,9 @@ def build_milp(
         symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
         rho_bounds: bounds of the robustness column to use instead of those computed from the
             state bounds (the value-cut sub-models use their parent's).
+        requirements: further ``(formula in NNF, signal indices)`` pairs that must hold (with
+            the margin, or at least rho) at those indices only, encoded with the same encoder
+            (strong encoding): the row subsets of lazy row generation (`planners.milp_lazy`).
         verbose: HiGHS console output.
     """
     start = time.perf_counter()
@@ -542,9 +546,13 @@ def build_milp(
             lo_v, hi_v = signal.value_range(pred, np.arange(N + 1))
             return lo_v if bound == "lo" else hi_v
         return f
+    parts = ((formula_nnf, times),) + tuple(
+        (f, np.asarray(ts, np.int64)) for f, ts in requirements if len(ts))
     with np.errstate(invalid="ignore"):
-        rho_lo = float(np.min(robustness_trace_from(formula_nnf, leaf("lo"), N)[times]))
-        rho_hi = float(np.min(robustness_trace_from(formula_nnf, leaf("hi"), N)[times]))
+        rho_lo = min(float(np.min(robustness_trace_from(f, leaf("lo"), N)[ts]))
+                     for f, ts in parts)
+        rho_hi = min(float(np.min(robustness_trace_from(f, leaf("hi"), N)[ts]))
+                     for f, ts in parts)
     if rho_bounds is not None:
         rho_lo, rho_hi = (float(v) for v in rho_bounds)
 
@@ -584,6 +592,10 @@ def build_milp(
         encoder = StandardEncoder(b, signal, rho_col=rho_col, big_m=const_m, truncate=truncate)
     if encoder is not None:
         encoder.require(formula_nnf, times)
+        for extra, extra_times in requirements:
+            extra_times = np.asarray(extra_times, np.int64)
+            if extra_times.size:
+                encoder.require(extra, extra_times)
     encode_time = time.perf_counter() - enc_start
     cut_info: dict = {}
     if choice_cuts and encoding == "strong" and encoder is not None and encoder.choices:

@@ -79,7 +79,8 @@ class Plan:
         spec: the specification (as given, before negation normal form).
         objective_kind: ``"min-input"`` (min sum |u| s.t. rho >= rho_min) or ``"max-rho"``
             (max rho - lambda sum |u|).
-        objective: the objective value of the returned plan.
+        objective: the objective value of the returned plan, in the problem's own sense:
+            ``sum |u|`` (min-input, minimised) or ``rho - lambda sum |u|`` (max-rho, maximised).
         solver_rho: the robustness the solver certifies: its rho variable for ``"max-rho"``,
             ``rho_min`` for ``"min-input"`` (the margin every predicate was given).
         exact_rho: the robustness of ``signal`` recomputed with `stljax.robustness` (the min

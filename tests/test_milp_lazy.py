@@ -1,0 +1,221 @@
+"""Lazy row generation (`planners.milp_lazy`): the same optimum as the full MILP, fewer binaries.
+
+Every lazy plan is compared with the full model's plan (``lazy=False``) on the same problem:
+the objectives agree to the MIP gap, and the plan meets the whole specification by the exact
+kernels (min-input: rho >= rho_min; max-rho: the solver's rho is the exact rho).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from helpers import formulas
+from hypothesis import HealthCheck
+from hypothesis import given
+from hypothesis import settings
+from hypothesis import strategies as st
+
+from planners.dynamics import LinearSystem
+from planners.errors import InfeasibleSpecError
+from planners.errors import SolverError
+from planners.milp import plan_milp
+from planners.milp_lazy import LazyOptions
+from planners.milp_lazy import LazyPart
+from planners.milp_lazy import needs_binaries
+from planners.milp_lazy import split_lazy
+from planners.milp_lazy import violated_instances
+from planners.scenario import PlannerOptions
+from planners.scenario import Scenario
+from planners.scenario import load_scenario
+from stljax.formula import Always
+from stljax.formula import And
+from stljax.formula import Eventually
+from stljax.formula import Or
+from stljax.formula import Predicate
+from stljax.formula import TrueF
+from stljax.formula import nnf
+from stljax.horizon import horizon
+
+GO_TO_GOAL_40 = "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)"
+ALWAYS_ALL = LazyOptions(min_instances=0, full_fraction=1.0)  # never activate a part whole
+
+
+def ge(c: float, channel: int = 0) -> Predicate:
+    return Predicate((channel,), (1.0,), c)
+
+
+def short_go_to_goal(**options):
+    sc = dataclasses.replace(load_scenario("go-to-goal"), spec=GO_TO_GOAL_40)
+    return sc.with_options(**options) if options else sc
+
+
+def check_against_full(sc, lazy_plan, **kwargs):
+    full = plan_milp(sc, lazy=False, **kwargs)
+    assert lazy_plan.status.name == full.status.name == "OPTIMAL"
+    scale = 1.0 + abs(full.objective)
+    assert abs(lazy_plan.objective - full.objective) <= 2e-4 * scale
+    if lazy_plan.objective_kind == "max-rho":
+        assert abs(lazy_plan.solver_rho - lazy_plan.exact_rho) <= 1e-6
+    else:
+        assert lazy_plan.exact_rho >= lazy_plan.rho_min - 1e-6
+    return full
+
+
+# -- splitting ----------------------------------------------------------------------------
+
+
+def test_needs_binaries():
+    p, q = ge(0.0), ge(1.0, 1)
+    assert not needs_binaries(p)
+    assert not needs_binaries(And((p, q)))
+    assert not needs_binaries(Always(And((p, q)), 0, 5))
+    assert needs_binaries(Or((p, q)))
+    assert needs_binaries(Eventually(p, 0, 3))
+    assert needs_binaries(Always(Or((p, q)), 0, 2))
+
+
+def test_split_lazy_takes_only_branching_always_conjuncts():
+    p, q = ge(0.0), ge(1.0, 1)
+    avoid = Always(Or((p, q)))  # unbounded: to the last sample
+    late = Always(Or((p, q)), 2, 4)
+    convex = Always(p, 0, 3)
+    goal = Eventually(q, 1, 2)
+    base, parts = split_lazy(And((avoid, convex, goal, late)), 10)
+    assert base == And((convex, goal))
+    assert [part.conjunct for part in parts] == [avoid, late]
+    np.testing.assert_array_equal(parts[0].times, np.arange(0, 11))
+    np.testing.assert_array_equal(parts[1].times, [2, 3, 4])
+    base, parts = split_lazy(avoid, 10)
+    assert base == TrueF() and len(parts) == 1
+    base, parts = split_lazy(goal, 10)
+    assert base == goal and parts == ()
+
+
+def test_violated_instances_use_the_exact_robustness():
+    body = Or((ge(1.0), ge(1.0, 1)))  # x >= 1 or y >= 1
+    part = LazyPart(conjunct=Always(body), body=body, times=np.arange(5))
+    signal = np.array([[2.0, 0.0], [0.0, 0.0], [0.0, 1.1], [1.05, 0.0], [np.nan, 5.0]])
+    np.testing.assert_array_equal(violated_instances(part, signal, 0.1), [1, 3, 4])
+    np.testing.assert_array_equal(violated_instances(part, signal, -2.0), [4])  # NaN: violated
+
+
+# -- the same optimum as the full model -----------------------------------------------------
+
+
+def test_go_to_goal_min_input_matches_the_full_model_with_fewer_binaries():
+    sc = short_go_to_goal()
+    lazy = plan_milp(sc, lazy=ALWAYS_ALL)
+    full = check_against_full(sc, lazy)
+    info = lazy.info["lazy"]
+    assert info["complete"] and info["rounds"] >= 2
+    assert 0 < info["active_instances"][0] < info["instances"][0] == 41
+    assert lazy.model_size.n_binary < full.model_size.n_binary
+    assert "lazy" not in full.info
+
+
+def test_max_rho_matches_the_full_model():
+    sc = short_go_to_goal(objective="max-rho", input_weight=0.01)
+    lazy = plan_milp(sc, lazy=ALWAYS_ALL)
+    check_against_full(sc, lazy)
+    assert lazy.objective == pytest.approx(lazy.exact_rho - 0.01 * lazy.input_l1, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", ["reach-avoid", "either-or", "narrow-passage"])
+def test_stlpy_scenarios_match_the_full_model(name):
+    sc = load_scenario(name).with_constants(T=10) if name != "either-or" else (
+        load_scenario(name).with_constants(T=10, dwell=2, latest=8))
+    check_against_full(sc, plan_milp(sc))
+
+
+def test_default_activates_short_parts_whole():
+    sc = short_go_to_goal()
+    plan = plan_milp(sc)  # 41 instances < min_instances: whole at the first violation
+    info = plan.info["lazy"]
+    assert info["active_instances"] == info["instances"] == [41]
+    assert info["rounds"] == 2
+
+
+def test_dilation_activates_neighbours():
+    sc = short_go_to_goal()
+    tight = plan_milp(sc, lazy=LazyOptions(dilation=0, min_instances=0, full_fraction=1.0))
+    wide = plan_milp(sc, lazy=LazyOptions(dilation=3, min_instances=0, full_fraction=1.0))
+    assert wide.info["lazy"]["history"][1]["active"] > tight.info["lazy"]["history"][1]["active"]
+    assert wide.objective == pytest.approx(tight.objective, rel=2e-4)
+
+
+def test_round_limit_falls_back_to_the_full_model():
+    sc = short_go_to_goal()
+    plan = plan_milp(sc, lazy=LazyOptions(max_rounds=1, min_instances=0))
+    assert "lazy" not in plan.info  # the full model's plan
+    check_against_full(sc, plan)
+
+
+# -- failures -------------------------------------------------------------------------------
+
+
+def test_infeasible_spec_is_reported_through_the_lazy_path():
+    # the goal is beyond reach within the window: the base problem is infeasible
+    sc = dataclasses.replace(
+        load_scenario("go-to-goal"),
+        spec="alw(not(X(1:2,t) in obstacle)) and ev_[0.1,0.2](X(1:2,t) in goal)")
+    with pytest.raises(InfeasibleSpecError, match="best achievable robustness"):
+        plan_milp(sc)
+
+
+def test_time_limit_without_a_plan_is_a_clear_error():
+    with pytest.raises(SolverError, match="without any feasible plan|time limit"):
+        plan_milp(short_go_to_goal(), time_limit=1e-9, lazy=ALWAYS_ALL)
+
+
+@pytest.mark.parametrize("bad", [dict(dilation=-1), dict(max_rounds=0), dict(min_instances=1.5),
+                                 dict(full_fraction=2.0), dict(dilation=True)])
+def test_options_are_validated(bad):
+    with pytest.raises(ValueError):
+        LazyOptions(**bad)
+
+
+def test_go_to_goal_splits_into_its_goal_and_one_avoid_part():
+    sc = short_go_to_goal()
+    base, parts = split_lazy(nnf(sc.formula), sc.horizon)
+    assert len(parts) == 1 and isinstance(base, Eventually)
+
+
+# -- random formulas ------------------------------------------------------------------------
+
+N = 3
+FREE = LinearSystem(np.zeros((N, N)), np.eye(N), np.eye(N), np.zeros((N, N)), 1.0)
+
+
+def free_scenario(formula, T, x0, objective, rho_min=0.0):
+    """``x_{t+1} = u_t`` in 3 channels within the unit box: every signal is reachable."""
+    return Scenario(
+        name="random", system=FREE, x0=np.asarray(x0), state_lower=[-1.0] * N,
+        state_upper=[1.0] * N, input_lower=[-1.0] * N, input_upper=[1.0] * N, regions={},
+        spec=formula, signals=("a", "b", "c"),
+        options=PlannerOptions(objective=objective, rho_min=rho_min, horizon=T),
+    )
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(formulas(n_channels=N, max_leaves=5, max_end=3, constants=False),
+       formulas(n_channels=N, max_leaves=4, max_end=3, constants=False),
+       st.integers(0, 3), st.integers(3, 6),
+       st.lists(st.sampled_from([-1.0, 0.0, 0.5]), min_size=N, max_size=N))
+def test_random_always_conjuncts_keep_the_optimum(body, other, start, width, x0):
+    spec = And((Always(body, start, start + width), other))
+    T = horizon(spec) + 1
+    sc = free_scenario(spec, T, x0, "max-rho")
+    try:
+        full = plan_milp(sc, lazy=False, mip_rel_gap=1e-8)
+    except InfeasibleSpecError:
+        with pytest.raises(InfeasibleSpecError):
+            plan_milp(sc, lazy=ALWAYS_ALL)
+        return
+    lazy = plan_milp(sc, lazy=ALWAYS_ALL, mip_rel_gap=1e-8)
+    if not np.isfinite(full.exact_rho):
+        assert lazy.exact_rho == full.exact_rho
+        return
+    assert lazy.exact_rho == pytest.approx(full.exact_rho, abs=1e-6)
+    assert abs(lazy.solver_rho - lazy.exact_rho) <= 1e-6
