@@ -166,25 +166,6 @@ def plan_milp(
         InfeasibleSpecError: the specification cannot be met (with ``rho >= rho_min``).
         SolverError: HiGHS stopped without any feasible plan, or failed.
     """
-    if lazy is not False and encoding == "strong":
-        lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
-        base, parts = split_lazy(
-            nnf(scenario.formula), scenario.with_options(horizon=horizon).horizon)
-        if parts:
-            return _plan_lazy(
-                scenario, base, parts, lazy_options, objective=objective, rho_min=rho_min,
-                big_m=big_m, horizon=horizon, time_limit=time_limit, threads=threads,
-                mip_rel_gap=mip_rel_gap, mip_abs_gap=mip_abs_gap, input_weight=input_weight,
-                warm_start=warm_start, reachability=reachability, choice_cuts=choice_cuts,
-                region_hull=region_hull, symmetry_breaking=symmetry_breaking, polish=polish,
-                diagnose=diagnose, verbose=verbose)
-    start = time.perf_counter()
-    model = build_model(scenario, objective=objective, rho_min=rho_min, big_m=big_m,
-                        horizon=horizon, input_weight=input_weight, encoding=encoding,
-                        reachability=reachability, choice_cuts=choice_cuts,
-                        region_hull=region_hull, symmetry_breaking=symmetry_breaking,
-                        verbose=verbose)
-    build_time = time.perf_counter() - start
     sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
                                horizon=horizon, input_weight=input_weight,
                                time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap)
@@ -193,43 +174,41 @@ def plan_milp(
     inputs0 = None
     if warm_start is not None:
         inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
-    solution = model.solve(
-        time_limit=opts.time_limit, threads=opts.threads,
+    solve_kwargs = dict(
+        threads=opts.threads,
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
         mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
-        warm_start=inputs0, polish=polish,
-    )
+        warm_start=inputs0, polish=polish)
+    encode_kwargs = dict(reachability=reachability, choice_cuts=choice_cuts,
+                         region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+                         verbose=verbose)
+    if lazy is not False and encoding == "strong":
+        lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
+        base, parts = split_lazy(nnf(sc.formula), sc.horizon)
+        if parts:
+            return _plan_lazy(sc, base, parts, lazy_options, encode_kwargs, solve_kwargs,
+                              diagnose=diagnose)
+    start = time.perf_counter()
+    model = build_model(sc, encoding=encoding, **encode_kwargs)
+    build_time = time.perf_counter() - start
+    solution = model.solve(time_limit=opts.time_limit, **solve_kwargs)
     if solution.values is None:
         _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
                    threads=opts.threads, encoding=encoding, verbose=verbose)
     return plan_from_solution(model, sc, solution, build_time=build_time)
 
 
-def _plan_lazy(scenario: Scenario, base, parts, lazy_options: LazyOptions, *, objective,
-               rho_min, big_m, horizon, time_limit, threads, mip_rel_gap, mip_abs_gap,
-               input_weight, warm_start, reachability, choice_cuts, region_hull,
-               symmetry_breaking, polish, diagnose, verbose) -> Plan:
-    """`plan_milp` by lazy row generation (`planners.milp_lazy.solve_lazy`)."""
-    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
-                               horizon=horizon, input_weight=input_weight,
-                               time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap)
+def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
+               encode_kwargs: dict, solve_kwargs: dict, *, diagnose: bool) -> Plan:
+    """`plan_milp` by lazy row generation (`planners.milp_lazy.solve_lazy`); ``sc`` carries
+    every option, the keyword dicts are `build_model`'s and `MilpModel.solve`'s."""
     opts = sc.options
-    rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
-    inputs0 = None
-    if warm_start is not None:
-        inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
 
     def build(requirements):
-        return build_model(sc, reachability=reachability, choice_cuts=choice_cuts,
-                           region_hull=region_hull, symmetry_breaking=symmetry_breaking,
-                           verbose=verbose, formula_nnf=base, requirements=requirements)
+        return build_model(sc, formula_nnf=base, requirements=requirements, **encode_kwargs)
 
     def solve(model: MilpModel, seconds_left: float | None) -> MilpSolution:
-        return model.solve(
-            time_limit=seconds_left, threads=opts.threads,
-            mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
-            mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
-            warm_start=inputs0, polish=polish)
+        return model.solve(time_limit=seconds_left, **solve_kwargs)
 
     def threshold(model: MilpModel, solution: MilpSolution) -> float:
         if opts.objective == "min-input":
@@ -243,16 +222,16 @@ def _plan_lazy(scenario: Scenario, base, parts, lazy_options: LazyOptions, *, ob
     if not result.complete:
         if solution.values is None:
             _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
-                       threads=opts.threads, encoding="strong", verbose=verbose)
+                       threads=opts.threads, encoding="strong",
+                       verbose=encode_kwargs["verbose"])
         if result.rounds < lazy_options.max_rounds:
             raise SolverError(
                 f"scenario {sc.name!r}: the time limit ({opts.time_limit:g} s) ran out after "
                 f"{result.rounds} rounds of lazy row generation, before a plan met every "
                 "instance of the always-conjuncts; raise the time limit or pass lazy=False")
-        return plan_milp(sc, lazy=False, reachability=reachability, choice_cuts=choice_cuts,
-                         region_hull=region_hull, symmetry_breaking=symmetry_breaking,
-                         polish=polish, diagnose=diagnose, warm_start=warm_start,
-                         mip_abs_gap=mip_abs_gap, verbose=verbose)
+        return plan_milp(sc, lazy=False, diagnose=diagnose, polish=solve_kwargs["polish"],
+                         warm_start=solve_kwargs["warm_start"],
+                         mip_abs_gap=solve_kwargs["mip_abs_gap"], **encode_kwargs)
     plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
     info = dict(plan.info, lazy=result.summary(parts))
     return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
