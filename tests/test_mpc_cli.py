@@ -68,9 +68,8 @@ def test_bad_input_exits_2_with_one_line(argv, message, capsys):
 
 
 def test_bad_usage_exits_2(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["run", "go-to-goal", "--obstacles", "sometimes"])
-    assert exc.value.code == 2
+    assert main(["run", "go-to-goal", "--obstacles", "sometimes"]) == 2
+    assert "--obstacles" in capsys.readouterr().err
 
 
 class _Tty(io.StringIO):

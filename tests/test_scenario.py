@@ -196,9 +196,8 @@ def test_cli_plan_bad_input_exit_2(capsys):
 
 
 def test_cli_plan_bad_option_exit_2(capsys):
-    with pytest.raises(SystemExit) as info:
-        main(["plan", "reach-avoid", "--big-m", "huge"])
-    assert info.value.code == 2
+    assert main(["plan", "reach-avoid", "--big-m", "huge"]) == 2
+    assert "--big-m" in capsys.readouterr().err
 
 
 def test_cli_plan_infeasible_exit_1(capsys):
