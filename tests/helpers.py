@@ -316,3 +316,39 @@ def assert_close(actual, expected, dtype) -> None:
         f"{int(bad.sum())} mismatches, first at {np.argwhere(bad)[0].tolist()}: "
         f"{actual[bad][:5]} vs {expected[bad][:5]}"
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenario files for the planner tests
+
+#: The corner geometry of the MPC tests: the straight pull toward the goal passes the
+#: obstacle's corner, so lazy obstacle rows have to switch on.
+CORNER_REGIONS = {
+    "obstacle": "{ lower = [-0.3, -0.5], upper = [0.2, 0.3], role = \"obstacle\" }",
+    "goal": "{ lower = [0.3, 0.2], upper = [0.9, 0.8], role = \"goal\" }",
+}
+
+
+def double_integrator_toml(
+    name: str, spec: str, *, x0=(-0.6, -0.4, 0.0, 0.0), regions=None, rho_min: float = 0.2,
+    input_limit: float = 0.25,
+) -> str:
+    """A scenario file on the 2-D double integrator (dt 0.1 s, unit state box).
+
+    Args:
+        name: the scenario's name; spec: its specification.
+        x0: the initial state ``[x, y, vx, vy]``.
+        regions: name -> TOML inline table (default `CORNER_REGIONS`).
+        rho_min: the planner's robustness margin; input_limit: ``|u| <=`` this per axis.
+    """
+    regions = CORNER_REGIONS if regions is None else regions
+    lines = [
+        f'name = "{name}"', 'system = "double-integrator-2d"', "dt = 0.1",
+        f"x0 = [{', '.join(str(float(v)) for v in x0)}]", f'spec = "{spec}"',
+        "[bounds]", "state_lower = [-1, -1, -1, -1]", "state_upper = [1, 1, 1, 1]",
+        f"input_lower = [{-input_limit}, {-input_limit}]",
+        f"input_upper = [{input_limit}, {input_limit}]", "[regions]",
+        *(f"{key} = {value}" for key, value in regions.items()),
+        "[planner]", f"rho_min = {rho_min}",
+    ]
+    return "\n".join(lines) + "\n"

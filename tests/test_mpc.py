@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import double_integrator_toml
 
 from planners.mpc import run_mpc
 from planners.mpc_result import MpcStatus
@@ -18,45 +19,15 @@ from stljax.robustness import robustness_trace
 
 TOL = 1e-6
 
-# The gtg-probe geometry: the straight pull toward the goal passes the obstacle's corner, so
-# the lazy mode has to switch obstacle rows on (the built-in scenarios never need it).
-CORNER = """
-name = "corner"
-system = "double-integrator-2d"
-dt = 0.1
-x0 = [-0.6, -0.4, 0.0, 0.0]
-spec = "alw(not(X(1:2,t) in obstacle)) and ev_[15,20](X(1:2,t) in goal)"
-[bounds]
-state_lower = [-1, -1, -1, -1]
-state_upper = [1, 1, 1, 1]
-input_lower = [-0.25, -0.25]
-input_upper = [0.25, 0.25]
-[regions]
-obstacle = { lower = [-0.3, -0.5], upper = [0.2, 0.3], role = "obstacle" }
-goal = { lower = [0.3, 0.2], upper = [0.9, 0.8], role = "goal" }
-[planner]
-rho_min = 0.2
-"""
-
-IMPOSSIBLE = CORNER.replace('name = "corner"', 'name = "impossible-window"').replace(
-    "ev_[15,20]", "ev_[1,2]")
-
-TOO_FAST = """
-name = "too-fast"
-system = "double-integrator-2d"
-dt = 0.1
-x0 = [-0.9, 0.0, 1.0, 0.0]
-spec = "alw(not(X(1:2,t) in wall))"
-[bounds]
-state_lower = [-1, -1, -1, -1]
-state_upper = [1, 1, 1, 1]
-input_lower = [-0.25, -0.25]
-input_upper = [0.25, 0.25]
-[regions]
-wall = { lower = [-0.4, -0.9], upper = [-0.2, 0.9], role = "obstacle" }
-[planner]
-rho_min = 0.2
-"""
+GO_TO_GOAL_SPEC = "alw(not(X(1:2,t) in obstacle)) and ev_[15,20](X(1:2,t) in goal)"
+# The straight pull toward the goal passes the obstacle's corner, so the lazy mode has to
+# switch obstacle rows on (the built-in scenarios never need it).
+CORNER = double_integrator_toml("corner", GO_TO_GOAL_SPEC)
+IMPOSSIBLE = double_integrator_toml("impossible-window",
+                                    GO_TO_GOAL_SPEC.replace("ev_[15,20]", "ev_[1,2]"))
+TOO_FAST = double_integrator_toml(
+    "too-fast", "alw(not(X(1:2,t) in wall))", x0=(-0.9, 0.0, 1.0, 0.0),
+    regions={"wall": '{ lower = [-0.4, -0.9], upper = [-0.2, 0.9], role = "obstacle" }'})
 
 
 def _windows(scenario: Scenario) -> dict[str, tuple[int, int]]:

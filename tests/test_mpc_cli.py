@@ -6,6 +6,7 @@ import io
 
 import numpy as np
 import pytest
+from helpers import double_integrator_toml
 
 from planners.cli import main
 from planners.commands.run import _Progress
@@ -13,23 +14,8 @@ from planners.mpc import run_mpc
 from planners.plot_mpc import plot_mpc
 from planners.scenario import Scenario
 
-IMPOSSIBLE = """
-name = "impossible-window"
-system = "double-integrator-2d"
-dt = 0.1
-x0 = [-0.6, -0.4, 0.0, 0.0]
-spec = "alw(not(X(1:2,t) in obstacle)) and ev_[1,2](X(1:2,t) in goal)"
-[bounds]
-state_lower = [-1, -1, -1, -1]
-state_upper = [1, 1, 1, 1]
-input_lower = [-0.25, -0.25]
-input_upper = [0.25, 0.25]
-[regions]
-obstacle = { lower = [-0.3, -0.5], upper = [0.2, 0.3], role = "obstacle" }
-goal = { lower = [0.3, 0.2], upper = [0.9, 0.8], role = "goal" }
-[planner]
-rho_min = 0.2
-"""
+IMPOSSIBLE = double_integrator_toml(
+    "impossible-window", "alw(not(X(1:2,t) in obstacle)) and ev_[1,2](X(1:2,t) in goal)")
 
 
 def test_run_go_to_goal_prints_summary_and_writes_figure(tmp_path, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import double_integrator_toml
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -243,22 +244,10 @@ def test_model_is_built_once_per_run(monkeypatch):
 
 def test_nested_goal_body_stay_in_the_region():
     """A goal body with its own horizon (stay 0.5 s inside) and an until-free invariant."""
-    text = """
-name = "stay"
-system = "double-integrator-2d"
-dt = 0.1
-x0 = [0.0, 0.0, 0.0, 0.0]
-spec = "G(vx <= 0.3) & F[2,3](G[0,0.5]((x, y) in goal))"
-[bounds]
-state_lower = [-1, -1, -1, -1]
-state_upper = [1, 1, 1, 1]
-input_lower = [-0.25, -0.25]
-input_upper = [0.25, 0.25]
-[regions]
-goal = { lower = [0.05, -0.3], upper = [0.65, 0.3], role = "goal" }
-[planner]
-rho_min = 0.1
-"""
+    text = double_integrator_toml(
+        "stay", "G(vx <= 0.3) & F[2,3](G[0,0.5]((x, y) in goal))", x0=(0, 0, 0, 0),
+        regions={"goal": '{ lower = [0.05, -0.3], upper = [0.65, 0.3], role = "goal" }'},
+        rho_min=0.1)
     scenario = Scenario.from_toml(text, source="stay")
     result = run_mpc(scenario, threads=1, max_time=4.0)
     assert result.success, result.summary()
