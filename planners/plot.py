@@ -45,6 +45,13 @@ def region_roles(formula: Formula, names: Sequence[str]) -> dict[str, str]:
     return roles
 
 
+def scenario_roles(scenario) -> dict[str, str]:
+    """Each region's role: the scenario's own where it names one, else `region_roles`."""
+    roles = region_roles(scenario.formula, list(scenario.regions))
+    roles.update({k: v for k, v in scenario.roles.items() if v != "region"})
+    return roles
+
+
 def draw_regions(ax, regions: Mapping[str, Polytope], roles: Mapping[str, str], *,
                  rho_min: float = 0.0, labels: bool = True) -> None:
     """Draw 2-D regions; with ``rho_min > 0`` obstacles get their grown margin box and goals
@@ -92,8 +99,7 @@ def plot_plan(scenario, plan, *, path: str | Path | None = None, title: str | No
     """
     fig = Figure(figsize=(6.0, 5.4), layout="constrained")
     ax = fig.subplots()
-    roles = dict(region_roles(scenario.formula, list(scenario.regions)))
-    roles.update({k: v for k, v in scenario.roles.items() if v != "region"})
+    roles = scenario_roles(scenario)
     rho_min = plan.rho_min if plan.rho_min is not None else scenario.options.rho_min
     draw_regions(ax, scenario.regions, roles, rho_min=rho_min)
     i, j = channels

@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 
 from planners.compare import Comparison
 from planners.plot import draw_regions
-from planners.plot import region_roles
+from planners.plot import scenario_roles
 
 STYLES = {"gradient": ("#d62728", "-"), "MILP": ("#1f77b4", "--"),
           "MILP warm": ("#2ca02c", ":")}
@@ -33,8 +33,7 @@ def plot_comparison(scenario, comparison: Comparison, *, path: str | Path | None
     """
     fig = Figure(figsize=(6.4, 5.6), layout="constrained")
     ax = fig.subplots()
-    roles = dict(region_roles(scenario.formula, list(scenario.regions)))
-    roles.update({k: v for k, v in scenario.roles.items() if v != "region"})
+    roles = scenario_roles(scenario)
     draw_regions(ax, scenario.regions, roles)
     i, j = channels
     plans = [("gradient", comparison.gradient), ("MILP", comparison.milp)]

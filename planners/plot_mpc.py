@@ -20,7 +20,7 @@ from matplotlib.patches import Polygon
 from planners.mpc_result import MpcResult
 from planners.plot import COLORS
 from planners.plot import draw_regions
-from planners.plot import region_roles
+from planners.plot import scenario_roles
 from planners.scenario import Scenario
 
 _VEHICLE = "#d62728"
@@ -74,8 +74,7 @@ def plot_mpc(scenario: Scenario, result: MpcResult, path: str | Path | None = No
     rho_ax = figure.add_subplot(grid[0, 1])
     time_ax = figure.add_subplot(grid[1, 1], sharex=rho_ax)
 
-    roles = dict(region_roles(scenario.formula, list(scenario.regions)))
-    roles.update({k: v for k, v in scenario.roles.items() if v != "region"})
+    roles = scenario_roles(scenario)
     draw_regions(plane, scenario.regions, roles, rho_min=result.rho_min)
     i, j = channels
     xy = result.signal[:, [i, j]]

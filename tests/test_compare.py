@@ -139,6 +139,4 @@ def test_cli_compare_usage_errors(capsys):
     assert main(["compare", "reach-avoid", "--all"]) == 2
     assert main(["compare", "no-such-scenario"]) == 2
     assert "unknown scenario" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exc:
-        main(["compare", "reach-avoid", "--restarts", "0"])
-    assert exc.value.code == 2
+    assert main(["compare", "reach-avoid", "--restarts", "0"]) == 2

@@ -288,9 +288,7 @@ def test_cli_runs_and_reports(tmp_path, capsys):
 def test_cli_rejects_bad_input(capsys):
     assert main(["linear-vs-nonlinear", "--waypoints", "0,0;1.5,0"]) == 2
     assert "strictly inside" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exit_info:
-        main(["linear-vs-nonlinear", "--waypoints", "0,0;x"])
-    assert exit_info.value.code == 2
+    assert main(["linear-vs-nonlinear", "--waypoints", "0,0;x"]) == 2
     assert "waypoints must read" in capsys.readouterr().err
 
 
