@@ -146,10 +146,27 @@ class SpecEncoder:
 
     # -- entry point ----------------------------------------------------------------------
 
-    def require(self, formula: Formula, times: np.ndarray) -> None:
-        """Require ``formula`` (NNF) to hold with the margin at each of ``times``."""
+    def require(self, formula: Formula, times: np.ndarray,
+                activation: np.ndarray | None = None) -> None:
+        """Require ``formula`` (NNF) to hold with the margin at each of ``times``.
+
+        Args:
+            formula: in negation normal form.
+            times: ``(k,)`` signal indices.
+            activation: ``(k,)`` columns (binary or fixed 0/1) that switch each instance on:
+                the rows of instance ``i`` are enforced only when column ``activation[i]`` is
+                1 (the receding-horizon MPC's per-step switches). None: always enforced, and
+                root-level conjunctions and choices get the top-level treatment.
+        """
         times = np.asarray(times, np.int64)
-        self._req(formula, times, Acts.ones(times.shape[0]), top=True)
+        if activation is None:
+            self._req(formula, times, Acts.ones(times.shape[0]), top=True)
+            return
+        activation = np.asarray(activation, np.int64)
+        if activation.shape != times.shape:
+            raise ValueError(f"activation must have one column per time, shape {times.shape}, "
+                             f"got {activation.shape}")
+        self._req(formula, times, Acts.columns(activation))
 
     # -- dispatch -------------------------------------------------------------------------
 

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.encoding import SpecEncoder
-from planners.encoding_base import Acts
 from planners.encoding_base import Builder
 from planners.encoding_base import SignalMap
 from planners.milp_model import BuildInfo
@@ -429,9 +428,7 @@ def _require(encoder: SpecEncoder, body, times: np.ndarray, switch: np.ndarray,
              text: str) -> None:
     """Encode ``body`` at ``times``, each instance switched by its own column of ``switch``."""
     try:
-        # The encoder's entry point `require` activates unconditionally; the MPC needs each
-        # (part, time) under its own switch column.
-        encoder._req(body, times, Acts.columns(switch))
+        encoder.require(body, times, activation=switch)
     except ValueError as exc:
         raise ValueError(f"cannot encode {text} for the MPC: {exc}") from None
 

@@ -367,3 +367,38 @@ def test_thread_counts_give_the_same_plan():
                     objective="min-input")
     objectives = {threads: plan_milp(sc, threads=threads).objective for threads in (1, 2, None)}
     assert max(objectives.values()) - min(objectives.values()) <= 1e-7
+
+
+def test_encoder_activation_columns_switch_instances():
+    """`SpecEncoder.require(activation=...)`: an instance binds only when its column is 1."""
+    from planners.encoding import SpecEncoder
+    from planners.encoding_base import Builder
+    from planners.encoding_base import SignalMap
+
+    b = Builder()
+    xs = b.add_cols(2, -5.0, 5.0, kind="state").reshape(2, 1)
+    switch = b.add_cols(2, np.array([0.0, 1.0]), np.array([0.0, 1.0]), kind="switch")
+    signal = SignalMap(C=np.eye(1), D=np.zeros((1, 1)), state_cols=xs,
+                       input_cols=np.zeros((0, 1), np.int64), state_lower=np.full((2, 1), -5.0),
+                       state_upper=np.full((2, 1), 5.0), input_lower=np.array([-1.0]),
+                       input_upper=np.array([1.0]))
+    enc = SpecEncoder(b, signal, margin=0.0)
+    enc.require(ge(1.0), np.array([0, 1]), activation=switch)  # x_t >= 1 where switched on
+    arrays = b.finish()
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = arrays.n_cols, arrays.n_rows
+    lp.col_cost_ = np.array([1.0, 1.0] + [0.0] * (arrays.n_cols - 2))  # min x_0 + x_1
+    lp.col_lower_, lp.col_upper_ = arrays.col_lower, arrays.col_upper
+    lp.row_lower_, lp.row_upper_ = arrays.row_lower, arrays.row_upper
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+    lp.a_matrix_.start_ = arrays.row_start.astype(np.int32)
+    lp.a_matrix_.index_ = arrays.row_index.astype(np.int32)
+    lp.a_matrix_.value_ = arrays.row_value
+    h.passModel(lp)
+    h.run()
+    x = np.array(h.getSolution().col_value)[xs.ravel()]
+    np.testing.assert_allclose(x, [-5.0, 1.0], atol=1e-7)  # off: free; on: bound
+    with pytest.raises(ValueError, match="one column per time"):
+        enc.require(ge(1.0), np.array([0, 1]), activation=switch[:1])
