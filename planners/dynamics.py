@@ -35,11 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
+from planners.errors import ModelError
+
 ArrayLike = Any  # NumPy or JAX array, or nested sequences of floats
-
-
-class ModelError(ValueError):
-    """A vehicle model, or a state/input array given to one, is malformed (bad shape, NaN...)."""
 
 
 def _matrix(value: ArrayLike, name: str) -> np.ndarray:

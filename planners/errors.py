@@ -12,6 +12,10 @@ class ScenarioError(ValueError):
     shapes, an initial state outside the bounds, a spec that does not parse."""
 
 
+class ModelError(ValueError):
+    """A vehicle model, or a state/input array given to one, is malformed (bad shape, NaN...)."""
+
+
 class SolverError(RuntimeError):
     """HiGHS failed, or stopped (time limit, interrupt) before it found any feasible plan."""
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 
 class FormulaError(ValueError):
     """A formula node was built with invalid arguments (bad interval, empty conjunction, ...)."""
@@ -39,3 +41,20 @@ class ParseError(ValueError):
         super().__init__(
             f"{message} (line {self.line}, column {self.column})\n  {self.source_line}\n  {caret}"
         )
+
+
+class RegionsFileError(ValueError):
+    """A regions file cannot be read; names the file and the region or key at fault.
+
+    Attributes:
+        path: the file.
+        key: dotted key at fault (``regions.goal.lower``), or None.
+        message: what is wrong.
+    """
+
+    def __init__(self, path: str | os.PathLike, message: str, *, key: str | None = None) -> None:
+        self.path = str(path)
+        self.key = key
+        self.message = message
+        where = self.path if key is None else f"{self.path}, [{key}]"
+        super().__init__(f"{where}: {message}")

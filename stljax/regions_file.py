@@ -20,28 +20,12 @@ import tomllib
 from pathlib import Path
 
 from stljax.errors import RegionError
+from stljax.errors import RegionsFileError
 from stljax.regions import Polytope
 
 __all__ = ["RegionsFileError", "read_regions"]
 
 _FORMS = ({"lower", "upper"}, {"xs", "ys"}, {"vertices"})
-
-
-class RegionsFileError(ValueError):
-    """A regions file cannot be read; names the file and the region or key at fault.
-
-    Attributes:
-        path: the file.
-        key: dotted key at fault (``regions.goal.lower``), or None.
-        message: what is wrong.
-    """
-
-    def __init__(self, path: str | os.PathLike, message: str, *, key: str | None = None) -> None:
-        self.path = str(path)
-        self.key = key
-        self.message = message
-        where = self.path if key is None else f"{self.path}, [{key}]"
-        super().__init__(f"{where}: {message}")
 
 
 def read_regions(path: str | os.PathLike) -> dict[str, Polytope]:
