@@ -107,5 +107,11 @@ def summary_table(scenario, plan) -> str:
         ("build time", f"{plan.build_time:.3f} s"),
         ("solve time", f"{plan.solve_time:.3f} s"),
     ]
+    lazy = plan.info.get("lazy")
+    if lazy:
+        active = ", ".join(f"{a} of {n}" for a, n in zip(lazy["active_instances"],
+                                                         lazy["instances"], strict=True))
+        rows.insert(8, ("lazy rows", f"{lazy['rounds']} rounds; always-instances encoded: "
+                                     f"{active} (the rest checked exactly)"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:{width}}  {v}" for k, v in rows)
