@@ -14,6 +14,10 @@ T = 500 samples and 4 float32 channels, written to a ``.npy`` file in a temporar
 * ``verify_peak_memory``: the same end-to-end run in a fresh process, reporting its peak
   resident memory (``VmHWM``) and the growth over the same process after a warm-up run.
 
+Each throughput is also given per CPU second of this process (``process_time``, all threads),
+fastest round, with its ratio to the kernel's (``..._cpu``): on a machine shared with other
+jobs, wall-clock rounds are inflated by whoever else runs, CPU time much less so.
+
 Sizes: N = 1 000 000 (8 GB file) with ``STLKIT_BENCH_FULL=1``; N = 4 096 (33 MB) otherwise, so
 CI's ``--benchmark-disable`` run stays quick; ``STLKIT_BENCH_N`` overrides N. Figures go to
 ``benchmark.extra_info`` and are printed (run with ``-s`` to see them); throughputs use each
@@ -46,6 +50,7 @@ T = 500
 CHANNELS = 4
 BLOCK = 25_000  # trajectories simulated at a time while writing the file
 RESULTS: dict[str, float] = {}
+CPU_RESULTS: dict[str, float] = {}  # trajectory-steps per CPU second
 
 
 @pytest.fixture(scope="module")
@@ -73,11 +78,34 @@ def _chunk() -> int:
     return -(-size // jax.device_count()) * jax.device_count()
 
 
-def _record(benchmark, name: str, steps: int, seconds: float | None, **extra) -> None:
+class _CpuTimed:
+    """``fn`` that also keeps the CPU seconds of each call (this process, all its threads)."""
+
+    def __init__(self, fn) -> None:
+        self.fn = fn
+        self.seconds: list[float] = []
+
+    def __call__(self):
+        start = time.process_time()
+        out = self.fn()
+        self.seconds.append(time.process_time() - start)
+        return out
+
+
+def _record(benchmark, name: str, steps: int, seconds: float | None, *,
+            cpu: _CpuTimed | None = None, **extra) -> None:
     info = dict(extra)
     if seconds:
         info["trajectory_steps_per_second"] = steps / seconds
         RESULTS[name] = steps / seconds
+    if seconds and cpu is not None and cpu.seconds:
+        rate = steps / min(cpu.seconds)
+        CPU_RESULTS[name] = rate
+        extra["steps_per_cpu_second"] = f"{rate:.3e}"
+        if name != "kernel_in_memory" and "kernel_in_memory" in CPU_RESULTS:
+            extra["in_memory_kernel_over_this_cpu"] = round(CPU_RESULTS["kernel_in_memory"]
+                                                            / rate, 3)
+        info.update(extra)
     benchmark.extra_info.update(info)
     rate = f"{steps / seconds:.3e} steps/s" if seconds else "(timing disabled)"
     print(f"\n[bench_verify] {name}: {rate} {json.dumps(extra)}")
@@ -108,22 +136,20 @@ def test_kernel_in_memory(benchmark, dataset):
     jax.block_until_ready(robustness(formula, signals[0]))  # compile
     compile_s = time.perf_counter() - start
 
-    def run():
-        return jax.block_until_ready([robustness(formula, s) for s in signals])
-
+    run = _CpuTimed(lambda: jax.block_until_ready([robustness(formula, s) for s in signals]))
     benchmark.pedantic(run, rounds=10, iterations=1, warmup_rounds=1)
-    _record(benchmark, "kernel_in_memory", len(signals) * chunk * T, _best(benchmark),
+    _record(benchmark, "kernel_in_memory", len(signals) * chunk * T, _best(benchmark), cpu=run,
             chunk=chunk, chunks=len(signals), compile_seconds=round(compile_s, 3),
             device=str(jax.devices()[0]))
 
 
-def _compare(benchmark, name: str, result, steps: int) -> None:
+def _compare(benchmark, name: str, result, steps: int, cpu: _CpuTimed) -> None:
     seconds = _best(benchmark)
     extra = {"n": len(result), "t": T, "devices": result.devices}
     if seconds and "kernel_in_memory" in RESULTS:
         extra["in_memory_kernel_over_this"] = round(RESULTS["kernel_in_memory"] * seconds
                                                     / steps, 3)
-    _record(benchmark, name, steps, seconds, **extra)
+    _record(benchmark, name, steps, seconds, cpu=cpu, **extra)
 
 
 @pytest.mark.parametrize("diagnostics", [True, False], ids=["diagnostics", "robustness-only"])
@@ -133,12 +159,10 @@ def test_verify_in_memory(benchmark, dataset, diagnostics):
     host = _in_memory(path)
     verify(formula, host[: min(_chunk(), N)], diagnostics=diagnostics)  # compile
 
-    def run():
-        return verify(formula, host, diagnostics=diagnostics)
-
+    run = _CpuTimed(lambda: verify(formula, host, diagnostics=diagnostics))
     result = benchmark.pedantic(run, rounds=3, iterations=1, warmup_rounds=0)
     label = "diagnostics" if diagnostics else "robustness-only"
-    _compare(benchmark, f"verify_in_memory[{label}]", result, len(host) * T)
+    _compare(benchmark, f"verify_in_memory[{label}]", result, len(host) * T, run)
 
 
 @pytest.mark.parametrize("diagnostics", [True, False], ids=["diagnostics", "robustness-only"])
@@ -147,14 +171,12 @@ def test_verify_mmap_end_to_end(benchmark, dataset, diagnostics):
     # Compile for the chunk shape of the run (compilation is reported by kernel_in_memory).
     verify(formula, np.load(path, mmap_mode="r")[: min(_chunk(), N)], diagnostics=diagnostics)
 
-    def run():
-        return verify(formula, path, diagnostics=diagnostics)
-
+    run = _CpuTimed(lambda: verify(formula, path, diagnostics=diagnostics))
     rounds = 1 if FULL else 3
     result = benchmark.pedantic(run, rounds=rounds, iterations=1, warmup_rounds=0)
     assert len(result) == N and result.summary().invalid == 0
     label = "diagnostics" if diagnostics else "robustness-only"
-    _compare(benchmark, f"verify_mmap_end_to_end[{label}]", result, N * T)
+    _compare(benchmark, f"verify_mmap_end_to_end[{label}]", result, N * T, run)
 
 
 _PEAK_PROBE = textwrap.dedent(

@@ -12,12 +12,17 @@ folded in, is a predicate of the negation normal form (`stljax.formula.nnf`), so
 exactly, where ``critical_predicates(phi)`` are the predicates of ``nnf(phi)``: a predicate
 under a negation appears negated, i.e. as the inequality that is violated or satisfied.
 
-The chain reuses the kernel's own evaluation (`stljax.robustness`: `build_plan` and
+`critical_at` computes the robustness and the chain in one pass. From the root at the static
+evaluation time, boolean nodes combine their operands; an always/eventually over a pointwise
+operand (no temporal operator below: the common top-level case) is searched on the samples of
+its window directly (`stljax.window_extreme`: its min/max and first arg-min/arg-max fused with
+the predicates, no trace written); any other subtree (until, release, nested temporal
+operators) reuses the kernel's own evaluation (`stljax.robustness`: `build_plan` and
 ``_evaluate(..., record=True)``, which returns the trace of every node over the times its
-parent reads): one pass computes the robustness and every trace, then the chain walks the
-static formula tree once, vectorised over the batch, with masks, arg-min/arg-max and gathers.
-No Python loop runs over trajectories or time steps. Ties go to the first operand and the
-earliest time step. A constant ``true``/``false`` that decides the value gives index -1.
+parent reads), and `critical_chain` walks it once, vectorised over the batch, with masks,
+arg-min/arg-max and gathers. No Python loop runs over trajectories or time steps. Ties go to
+the first operand and the earliest time step. A constant ``true``/``false`` that decides the
+value gives index -1.
 """
 
 from __future__ import annotations
@@ -44,10 +49,13 @@ from stljax.robustness import PlanNode
 from stljax.robustness import _evaluate
 from stljax.robustness import _predicate_arrays
 from stljax.robustness import build_plan
+from stljax.window_extreme import pointwise_critical
+from stljax.window_extreme import window_extreme
 
 __all__ = [
     "Critical",
     "critical",
+    "critical_at",
     "critical_chain",
     "critical_predicates",
     "occurrence_index",
@@ -147,10 +155,81 @@ def critical(
 
 @functools.partial(jax.jit, static_argnames=("plan", "t", "strict"))
 def _critical_jit(signal, weights, bounds, *, plan: PlanNode, t: int, strict: bool):
-    root, record = _evaluate(plan, signal, weights, bounds, t, t, strict=strict, truncate=False,
-                             record=True)
-    time, occurrence = critical_chain(plan, record, t, signal.shape[0], strict=strict,
-                                      signal=signal, weights=weights, bounds=bounds)
+    return critical_at(plan, signal, weights, bounds, t, strict=strict)
+
+
+def critical_at(
+    plan: PlanNode,
+    signal: jax.Array,
+    weights: jax.Array,
+    bounds: jax.Array,
+    t: int,
+    *,
+    strict: bool,
+    locate: bool = True,
+) -> tuple[jax.Array, jax.Array | None, jax.Array | None]:
+    """Robustness at ``t`` and, with ``locate``, the critical time and occurrence (traceable).
+
+    One pass computes both. From the root at the static time ``t``, boolean nodes combine
+    their operands at ``t``; an always/eventually over a pointwise operand is searched on the
+    samples of its window directly (`stljax.window_extreme`: fused with the predicates, no
+    trace); a pointwise node is evaluated at the sample ``t``. Any other node (until, release,
+    nested temporal operators) is evaluated by the kernel with its traces recorded, and the
+    chain follows them (`critical_chain`).
+
+    Args:
+        plan: the formula's plan; signal: ``(B, T, n)``, ``T >= t + plan.horizon + 1``.
+        weights: ``(n_formula, P)`` coefficients; bounds: ``(P,)``, in the signal dtype.
+        t: evaluation time step (static).
+        strict: the strict until convention.
+        locate: compute the critical time and occurrence; without, only the robustness.
+
+    Returns:
+        ``(B,)`` robustness, and with ``locate`` the ``(B,)`` int32 critical time and the
+        ``(B,)`` int32 plan occurrence index (-1: a constant decided; map it with
+        `occurrence_index`), else None for both.
+    """
+    return _visit_at(plan, signal, weights, bounds, t, strict, locate)
+
+
+def _visit_at(node: PlanNode, signal, weights, bounds, tau: int, strict: bool, locate: bool):
+    batch = signal.shape[0]
+    kind = node.kind
+    if node.pointwise:
+        value, occurrence = pointwise_critical(node, signal[:, tau, :], weights, bounds)
+        if not locate:
+            return value, None, None
+        return value, jnp.full((batch,), tau, jnp.int32), occurrence
+    if kind == "not":
+        value, time, occurrence = _visit_at(node.children[0], signal, weights, bounds, tau,
+                                            strict, locate)
+        return -value, time, occurrence
+    if kind in ("and", "or", "implies"):
+        found = [_visit_at(child, signal, weights, bounds, tau, strict, locate)
+                 for child in node.children]
+        values = [value for value, _, _ in found]
+        if kind == "implies":  # max(-left, right)
+            values[0] = -values[0]
+        smallest = kind == "and"
+        value = functools.reduce(jnp.minimum if smallest else jnp.maximum, values)
+        if not locate:
+            return value, None, None
+        stacked = jnp.stack(values)
+        pick = jnp.argmin(stacked, axis=0) if smallest else jnp.argmax(stacked, axis=0)
+        time, occurrence = _select([(f[1], f[2]) for f in found], pick)
+        return value, time, occurrence
+    child = node.children[0]
+    if kind in ("always", "eventually") and child.pointwise:
+        hi = signal.shape[1] - 1 if node.end is None else tau + node.end
+        return window_extreme(child, signal, weights, bounds, tau + node.start, hi,
+                              smallest=kind == "always", locate=locate)
+    # The general case: the kernel's traces of this subtree, and the chain through them.
+    root, record = _evaluate(node, signal, weights, bounds, tau, tau, strict=strict,
+                             truncate=False, record=locate)
+    if not locate:
+        return root[:, 0], None, None
+    time, occurrence = critical_chain(node, record, tau, batch, strict=strict, signal=signal,
+                                      weights=weights, bounds=bounds)
     return root[:, 0], time, occurrence
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import mmap
 import os
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -150,7 +151,8 @@ class TrajectorySource:
         raise NotImplementedError
 
     def release(self, indices: np.ndarray) -> None:
-        """Called once the block of ``indices`` is no longer needed (default: nothing)."""
+        """Called once the block of ``indices`` is no longer needed (default: nothing); its
+        data must not be used after this (a source may reuse the memory)."""
 
     def close(self) -> None:
         """Release files held open (idempotent)."""
@@ -180,32 +182,80 @@ class ArraySource(TrajectorySource):
         self.ids = None if ids is None else _check_ids(ids, n)
         self._mmap = _underlying_mmap(array)
         self._mmap_offset = _offset_in_mmap(array, self._mmap)
+        self._lock = threading.Lock()  # read runs in the reader thread, release in the caller's
+        self._free: dict[tuple[int, ...], list[np.ndarray]] = {}  # buffers to reuse, by shape
+        self._lent: dict[int, np.ndarray] = {}  # first index of a block -> its buffer
 
     def read(self, indices: np.ndarray, steps: int) -> Block:
         indices = np.asarray(indices, dtype=np.int64)
-        if indices.size and indices[-1] - indices[0] + 1 == indices.size:
+        contiguous = bool(indices.size) and indices[-1] - indices[0] + 1 == indices.size
+        if contiguous:
             rows = self.array[indices[0] : indices[-1] + 1]  # a view: no copy
         else:
             rows = self.array[indices]
+        if self._mmap is not None and contiguous:
+            # fault the pages in here (the reader thread), not in the kernel
+            if not self._populate(indices):
+                _touch(rows)
         data = rows[:, :steps]
-        if data.dtype != self.dtype:
-            data = data.astype(self.dtype)
-        if self._mmap is not None:
-            _touch(data)  # fault the pages in here (the reader thread), not in the kernel
+        if data.dtype != self.dtype or not _usable_in_place(data):
+            data = self._copy(indices, data)
         return Block.of(data, rows[:, steps:])
 
-    def release(self, indices: np.ndarray) -> None:
-        """Drop the file pages of these rows from this process (they stay in the page cache),
-        so the resident set does not grow with a memory-mapped file."""
-        if self._mmap is None or self._mmap_offset is None or not len(indices):
-            return
+    def _copy(self, indices: np.ndarray, data: np.ndarray) -> np.ndarray:
+        """``data`` in a C-contiguous, aligned buffer of `dtype`, taken from the buffers that
+        `release` gave back (a fresh allocation and `jax.device_put`'s own copy of misaligned
+        memory both cost more than the kernel that follows)."""
+        with self._lock:
+            pool = self._free.setdefault(data.shape, [])
+            buffer = pool.pop() if pool else None
+        if buffer is None:
+            buffer = aligned_empty(data.shape, self.dtype)
+        np.copyto(buffer, data, casting="unsafe")
+        if len(indices):
+            with self._lock:
+                self._lent[int(indices[0])] = buffer
+        return buffer
+
+    def _populate(self, indices: np.ndarray) -> bool:
+        """Map the file pages of these rows in one call (``MADV_POPULATE_READ``, Linux 5.14+:
+        cheaper than a fault per page); False where it is not available."""
+        if self._mmap_offset is None or not len(indices) or not _POPULATE[0]:
+            return False
+        start, length = self._span(indices)
+        if length <= 0:
+            return True
+        try:
+            self._mmap.madvise(_MADV_POPULATE_READ, start, length)
+        except OSError:  # an older kernel: EINVAL
+            _POPULATE[0] = False
+            return False
+        return True
+
+    def _span(self, indices: np.ndarray) -> tuple[int, int]:
+        """Page-aligned byte range ``(start, length)`` of the mapping holding these rows."""
         stride = self.array.strides[0]
         start = self._mmap_offset + int(indices[0]) * stride
         end = self._mmap_offset + (int(indices[-1]) + 1) * stride
         start -= start % mmap.PAGESIZE
-        end = min(end, len(self._mmap))
-        if end > start:
-            self._mmap.madvise(mmap.MADV_DONTNEED, start, end - start)
+        return start, min(end, len(self._mmap)) - start
+
+    def release(self, indices: np.ndarray) -> None:
+        """Drop the file pages of these rows from this process (they stay in the page cache),
+        so the resident set does not grow with a memory-mapped file; take back the buffer
+        their block was copied into, if any."""
+        if len(indices):
+            with self._lock:
+                buffer = self._lent.pop(int(indices[0]), None)
+                if buffer is not None:
+                    pool = self._free.setdefault(buffer.shape, [])
+                    if len(pool) < _POOLED:
+                        pool.append(buffer)
+        if self._mmap is None or self._mmap_offset is None or not len(indices):
+            return
+        start, length = self._span(indices)
+        if length > 0:
+            self._mmap.madvise(mmap.MADV_DONTNEED, start, length)
 
 
 class ListSource(TrajectorySource):
@@ -272,6 +322,17 @@ def _check_ids(ids: Sequence[str], n: int) -> tuple[str, ...]:
         raise ValueError(f"got {len(ids)} ids for {n} trajectories")
     return ids
 
+
+_POOLED = 4  # buffers kept for reuse per shape (the pipeline holds a few chunks at a time)
+
+
+def _usable_in_place(data: np.ndarray) -> bool:
+    """Whether JAX's CPU backend can use ``data`` without a copy (C-contiguous, aligned)."""
+    return data.flags.c_contiguous and data.__array_interface__["data"][0] % ALIGNMENT == 0
+
+
+_MADV_POPULATE_READ = getattr(mmap, "MADV_POPULATE_READ", 22)  # Linux's value
+_POPULATE = [True]  # cleared when the kernel refuses it
 
 ALIGNMENT = 64
 """Byte alignment of freshly allocated blocks (what XLA's CPU backend needs to alias them)."""

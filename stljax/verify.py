@@ -26,10 +26,16 @@ How it runs:
   zero trajectories to a power of two (their results are discarded) to bound the number of
   compilations.
 * On the device, one jitted function per formula structure (predicate numbers are data)
-  evaluates the formula with the exact kernel (`stljax.robustness`), keeping every node's
-  trace, follows the critical chain through them (`stljax.diagnostics`) and flags trajectories
-  with a NaN or infinite sample. A trajectory with a NaN or infinite sample anywhere is
-  invalid (`stljax.robustness.robustness` gives NaN for a NaN anywhere, too).
+  computes the robustness and the diagnostics together in one pass
+  (`stljax.diagnostics.critical_at`): an always/eventually over a pointwise operand, as the
+  top-level operators of most specifications are, is searched on the samples of its window
+  directly (`stljax.window_extreme`: min/max and first arg-min/arg-max fused with the
+  predicates, no trace written), other nodes through the exact kernel's recorded traces
+  (`stljax.robustness`). It also sums each trajectory: a NaN or infinite sample makes the sum
+  NaN or infinite (a finite sum clears the trajectory; a flagged one is checked exactly on the
+  host, so an overflowing sum of finite samples is no false alarm). A trajectory with a NaN or
+  infinite sample anywhere is invalid (`stljax.robustness.robustness` gives NaN for a NaN
+  anywhere, too).
 * When JAX sees several devices, each chunk is sharded along the batch over a 1-D mesh of all of
   them (`jax.sharding.NamedSharding`); results are identical to a single-device run.
 """
@@ -49,7 +55,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from stljax.diagnostics import critical_chain
+from stljax.diagnostics import critical_at
 from stljax.diagnostics import critical_predicates
 from stljax.diagnostics import occurrence_index
 from stljax.formula import Formula
@@ -63,7 +69,6 @@ from stljax.results import Status
 from stljax.results import VerificationResult
 from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import PlanNode
-from stljax.robustness import _evaluate
 from stljax.robustness import _predicate_arrays
 from stljax.robustness import build_plan
 from stljax.trajectories import Block
@@ -113,8 +118,8 @@ def verify(
             largest channel the formula reads, plus one.
         signals: channel names, used to print predicates in diagnostics.
         until: until convention, as in `stljax.robustness.robustness`.
-        diagnostics: compute the critical time and predicate (extra passes over the chunk);
-            without them both are -1.
+        diagnostics: compute the critical time and predicate (in the same pass as the
+            robustness; a little more work per chunk); without them both are -1.
         devices: devices to shard the batch across; default: all of `jax.devices()`.
         on_chunk: called with each `stljax.results.ChunkResult` as it finishes (first the
             trajectories rejected on their shape, then one per chunk); together they cover
@@ -327,17 +332,19 @@ class _Plan:
     ) -> ChunkResult:
         """Host-side statuses and reasons of one computed chunk (blocks on its outputs)."""
         k = len(indices)
-        rho, time, occurrence, all_finite = (_fetch(o)[:k] for o in outputs)
+        rho, time, occurrence, maybe_finite = (_fetch(o)[:k] for o in outputs)
         rho = rho.astype(np.float64)
         # The first bad sample (rare): among those the device got, else among the later ones.
         first_bad = block.tail_bad.copy()
         bad_is_nan = block.tail_nan.copy()
-        rows = np.flatnonzero(~all_finite)
+        rows = np.flatnonzero(~maybe_finite)  # checked exactly here (see _chunk_kernel)
         if rows.size:
             flat = block.data[rows].reshape(rows.size, -1)
-            position = np.argmax(~np.isfinite(flat), axis=1)
-            first_bad[rows] = position
-            bad_is_nan[rows] = np.isnan(flat[np.arange(rows.size), position])
+            bad = ~np.isfinite(flat)
+            position = np.argmax(bad, axis=1)
+            found = bad[np.arange(rows.size), position]  # False: the sum only overflowed
+            first_bad[rows[found]] = position[found]
+            bad_is_nan[rows[found]] = np.isnan(flat[np.arange(rows.size), position][found])
         finite = first_bad < 0
         status = np.full(k, Status.BOUNDARY, dtype=np.int8)
         status[rho > 0] = Status.SATISFIED
@@ -489,19 +496,24 @@ def _chunk_kernel(
     signal: jax.Array, weights: jax.Array, bounds: jax.Array, *, plan: PlanNode, t: int,
     strict: bool, diagnostics: bool,
 ):
-    """Robustness, critical time and occurrence, and whether all samples are finite.
+    """Robustness, critical time and occurrence, and whether all samples may be finite.
 
-    Compiled once per formula structure, ``t``, convention and chunk shape: the predicate
-    numbers (``weights``, ``bounds``) are data.
+    One pass (`stljax.diagnostics.critical_at`) gives the robustness and the diagnostics
+    together. Compiled once per formula structure, ``t``, convention and chunk shape: the
+    predicate numbers (``weights``, ``bounds``) are data.
+
+    The finiteness flag is that of each trajectory's sum (a plain sum: one fast pass, and a
+    NaN or infinite sample always makes the sum NaN or infinite); a trajectory whose finite
+    samples overflow the sum is flagged too, so a flagged trajectory is checked exactly on
+    the host (`_Plan.finish`).
     """
     batch = signal.shape[0]
-    all_finite = jnp.isfinite(signal).all(axis=(1, 2))  # where the bad sample is: on the host
-    root, record = _evaluate(plan, signal, weights, bounds, t, t, strict=strict, truncate=False,
-                             record=diagnostics)
-    if diagnostics:
-        time, occurrence = critical_chain(plan, record, t, batch, strict=strict, signal=signal,
-                                          weights=weights, bounds=bounds)
-    else:
+    total = jnp.sum(signal.reshape(batch, -1), axis=1)
+    maybe_finite = jnp.isfinite(total)
+    rho, time, occurrence = critical_at(plan, signal, weights, bounds, t, strict=strict,
+                                        locate=diagnostics)
+    if not diagnostics:
         time = jnp.full((batch,), -1, jnp.int32)
         occurrence = jnp.full((batch,), -1, jnp.int32)
-    return root[:, 0], time, occurrence, all_finite
+    return rho, time, occurrence, maybe_finite
+
