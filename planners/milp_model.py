@@ -318,6 +318,8 @@ class MilpModel:
         start = time.perf_counter()
         warm_used = None
         if warm_start is not None:
+            # the completion solve starts HiGHS's scheduler: with the requested thread count
+            self._check(h.setOptionValue("threads", opts["threads"]), "setOptionValue")
             h.setOptionValue("output_flag", False)
             warm_used = self._set_warm_start(np.asarray(warm_start, float), time_limit)
         for name, value in opts.items():
