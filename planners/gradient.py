@@ -15,13 +15,22 @@ max-rho objective ``cap = +inf`` and ``lambda`` is the scenario's input weight; 
 over) and ``lambda = min_input_weight``. Adam (optax) runs R restarts in one vectorised,
 jit-compiled program (`planners.gradient_loop`) while ``beta`` is annealed geometrically.
 
-Each restart proposes its final iterate and its best checkpoint; the plan is the proposal
-that is best by the **exact** robustness (`stljax.robustness`, float64): for max-rho the
-largest ``rho - lambda ||u||_1`` within the state bounds, for min-input the least ``||u||_1``
-among those with ``rho >= rho_min`` (else the largest rho). The returned `Plan` carries the
-exact robustness, the smooth one (``solver_rho``: the loss's variant at the final temperature
-``beta_end``; ``info["sound_rho"]``, a certified lower bound), iterations, and compile time
-(``build_time``) apart from run time (``solve_time``).
+Initial guesses (`planners.gradient_init`): restart 0 at the mid-range input, a share
+``tour_fraction`` of the others on *tours* (inputs that track a path visiting the spec's
+target regions in one of their orders, routed around the regions it avoids; during the first
+``guide_fraction`` of the iterations their loss also tracks that path, with a weight decaying
+to 0), the rest at random. Ordered visits (``!door U key``) and obstacles that touch the state
+bounds trap random guesses in local optima; tours start in the right basin. Then ``hops``
+rounds of basin hopping run the same compiled program again from perturbations of the best
+candidates so far (by the exact rating), starting colder (``hop_beta_start``).
+
+Each restart of each round proposes its final iterate and its best checkpoint; the plan is
+the proposal that is best by the **exact** robustness (`stljax.robustness`, float64): for
+max-rho the largest ``rho - lambda ||u||_1`` within the state bounds, for min-input the least
+``||u||_1`` among those with ``rho >= rho_min`` (else the largest rho). The returned `Plan`
+carries the exact robustness, the smooth one (``solver_rho``: the loss's variant at the final
+temperature ``beta_end``; ``info["sound_rho"]``, a certified lower bound), iterations, and
+compile time (``build_time``) apart from run time (``solve_time``, every round).
 
 The unicycle (``GradientOptions(model="unicycle")``) is planned directly, which the MILP
 cannot: states ``[x, y, theta]``, inputs ``[v, omega]`` within ``±speed_limit``,
@@ -47,6 +56,9 @@ import numpy as np
 
 from planners.dynamics import LinearSystem
 from planners.dynamics import rollout
+from planners.gradient_init import InitialGuess
+from planners.gradient_init import initial_parameters
+from planners.gradient_init import parameters_of_inputs
 from planners.gradient_loop import LoopConfig
 from planners.gradient_loop import LoopData
 from planners.gradient_loop import compiled_runner
@@ -91,7 +103,28 @@ class GradientOptions:
             requirement of the MILP, e.g. for warm starts) although a penalty is soft.
         violation_tol: largest width-normalised violation of the true bounds of an
             acceptable plan.
-        init_scale: standard deviation of the initial parameters (restart 0 starts at 0).
+        init_scale: standard deviation of the random initial parameters (restart 0 starts
+            at 0).
+        tour_fraction: share of the other restarts that start from a tour of the spec's
+            target regions (linear model; see `planners.gradient_init`), in ``[0, 1]``; the
+            rest start at random.
+        guide_weight: weight of the tour restarts' tracking of their tour's path (a sum of
+            squared distances over time divided by L); it decays linearly to 0 at the share
+            ``guide_fraction`` of the iterations (a continuation from following the route to
+            the specification alone).
+        guide_fraction: see guide_weight, in ``[0, 1]``.
+        hops: basin-hopping rounds after the first run: each runs the whole schedule again
+            (the same compiled program) from perturbations of the best candidates so far by
+            the exact rating, and adds its candidates to the pool (skipped once a plan is
+            certified when ``stop_when_certified``).
+        hop_copies: restarts per perturbed candidate (so ``ceil(R / hop_copies)`` of the
+            best candidates are perturbed).
+        hop_scale: standard deviation of the perturbation (parameter units).
+        tour_beta_start: the first temperature of the tour restarts (they start in a chosen
+            basin, which a hot start would blur); ``None``: 200/L, at most beta_end.
+        hop_beta_start: the first temperature of the hop rounds (they refine candidates
+            that already have the right shape, so they start colder); ``None``: as
+            tour_beta_start.
         sound: use the sound smooth robustness in the loss (a certified lower bound).
         stop_when_certified: stop at the first checkpoint where some restart is certified
             (sound rho > 0, or >= rho_min, within the bounds): the fastest certified plan.
@@ -124,6 +157,14 @@ class GradientOptions:
     bound_margin: float = 1e-3
     violation_tol: float = 1e-9
     init_scale: float = 0.5
+    tour_fraction: float = 0.5
+    guide_weight: float = 1.0
+    guide_fraction: float = 0.25
+    hops: int = 1
+    hop_copies: int = 8
+    hop_scale: float = 0.3
+    hop_beta_start: float | None = None
+    tour_beta_start: float | None = None
     sound: bool = True
     stop_when_certified: bool = False
     seed: int = 0
@@ -136,15 +177,22 @@ class GradientOptions:
     dtype: str = "float32"
 
     def __post_init__(self) -> None:
-        for name in ("restarts", "iterations", "check_every", "substeps"):
+        for name in ("restarts", "iterations", "check_every", "substeps", "hop_copies"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if (isinstance(self.hops, bool) or not isinstance(self.hops, numbers.Integral)
+                or self.hops < 0):
+            raise ValueError(f"hops must be a non-negative integer, got {self.hops!r}")
         positive = ["learning_rate", "turn_rate_limit", "violation_tol"]
-        nonneg = ["min_input_weight", "state_penalty", "init_scale", "bound_margin"]
-        if not 0.0 <= self.refine_fraction <= 1.0:
-            raise ValueError(f"refine_fraction must be in [0, 1], got {self.refine_fraction!r}")
-        optional_positive = ["beta_start", "beta_end", "speed_limit", "learning_rate_end"]
+        nonneg = ["min_input_weight", "state_penalty", "init_scale", "bound_margin",
+                  "guide_weight", "hop_scale"]
+        for name in ("refine_fraction", "tour_fraction", "guide_fraction"):
+            value = getattr(self, name)
+            if not (isinstance(value, numbers.Real) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        optional_positive = ["beta_start", "beta_end", "speed_limit", "learning_rate_end",
+                             "hop_beta_start", "tour_beta_start"]
         for name in positive + [n for n in optional_positive if getattr(self, n) is not None]:
             _check_real(getattr(self, name), name, positive=True)
         for name in nonneg:
@@ -198,6 +246,28 @@ def signal_scale(scenario: Scenario) -> float:
     return max(widths, default=1.0)
 
 
+_GUESSES: dict[tuple, InitialGuess] = {}
+_GUESSES_KEPT = 16
+
+
+def _initial_guess(formula, *, system, **kw) -> InitialGuess:
+    """`initial_parameters`, remembered for the last few problems (a function of its
+    arguments: repeated plans of one problem skip the routing and tracking)."""
+    def key_of(v):
+        return np.asarray(v).tobytes() if isinstance(v, np.ndarray) else v
+
+    sys_key = None if system is None else tuple(
+        np.asarray(getattr(system, m)).tobytes() for m in ("A", "B", "C", "D"))
+    key = (formula, sys_key) + tuple((k, key_of(v)) for k, v in sorted(kw.items()))
+    hit = _GUESSES.get(key)
+    if hit is None:
+        hit = initial_parameters(formula, system=system, **kw)
+        if len(_GUESSES) >= _GUESSES_KEPT:
+            _GUESSES.pop(next(iter(_GUESSES)))
+        _GUESSES[key] = hit
+    return hit
+
+
 @dataclass(frozen=True)
 class _Problem:
     cfg: LoopConfig
@@ -208,6 +278,7 @@ class _Problem:
     scale: float
     bounded_lower: np.ndarray
     bounded_upper: np.ndarray
+    tours: int
 
 
 def _problem(scenario: Scenario, options: GradientOptions, *, objective: str | None,
@@ -271,12 +342,20 @@ def _problem(scenario: Scenario, options: GradientOptions, *, objective: str | N
     width = true_hi - true_lo
     shrink = np.where(np.isfinite(width) & (width > 0), options.bound_margin * width, 0.0)
     q_lo, q_hi = true_lo + shrink, true_hi - shrink
+    guess = _initial_guess(
+        sc.formula, restarts=options.restarts, input_steps=T_u, n_inputs=len(u_lo),
+        init_scale=options.init_scale, tour_fraction=options.tour_fraction, seed=options.seed,
+        system=system, x0=np.asarray(x0, float), horizon=N, state_lower=true_lo,
+        state_upper=true_hi, input_lower=np.asarray(u_lo, float),
+        input_upper=np.asarray(u_hi, float), input_map=options.input_map)
+    tour_beta = (options.tour_beta_start if options.tour_beta_start is not None
+                 else min(200.0 / scale, beta_end))
     cfg = LoopConfig(
         formula=sc.formula, horizon=N, input_steps=T_u, model=options.model, system=system,
         unicycle=uni, restarts=options.restarts, chunks=options.chunks,
         chunk_length=options.check_every, sound=options.sound, min_input=min_input,
         stop_when_certified=options.stop_when_certified, input_map=options.input_map,
-        dtype=options.dtype,
+        dtype=options.dtype, guide_channels=guess.channels, tour_restarts=guess.tours,
     )
 
     def arr(v):
@@ -286,16 +365,19 @@ def _problem(scenario: Scenario, options: GradientOptions, *, objective: str | N
         x0=arr(x0), input_lower=arr(u_lo), input_upper=arr(u_hi),
         bounded_lower=arr(q_lo), bounded_upper=arr(q_hi), input_weight=arr(weight),
         rho_cap=arr(cap), target=arr(target), beta_start=arr(beta_start),
+        tour_beta_start=arr(tour_beta),
         beta_end=arr(beta_end), learning_rate=arr(options.learning_rate),
         learning_rate_end=arr(options.learning_rate_end if options.learning_rate_end
                               is not None else options.learning_rate / 25),
         refine_fraction=arr(options.refine_fraction),
-        state_penalty=arr(options.state_penalty), init_scale=arr(options.init_scale),
+        state_penalty=arr(options.state_penalty),
         violation_tol=arr(options.bound_margin + options.violation_tol),
-        key=jax.random.PRNGKey(int(options.seed)),
+        initial=arr(guess.parameters), guide=arr(guess.guide),
+        guide_weight=arr(guess.guide_weight / scale), guide_scale=arr(options.guide_weight),
+        guide_fraction=arr(options.guide_fraction),
     )
     return _Problem(cfg, data, opts.objective, opts.rho_min if min_input else None,
-                    float(weight), scale, true_lo, true_hi)
+                    float(weight), scale, true_lo, true_hi, guess.tours)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -326,8 +408,9 @@ def _violation(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarra
     return np.nan_to_num((over + under) / width).max(axis=(-2, -1))
 
 
-def _choose(exact: np.ndarray, l1: np.ndarray, viol: np.ndarray, problem: _Problem,
-            tol: float) -> int:
+def _ranking(exact: np.ndarray, l1: np.ndarray, viol: np.ndarray, problem: _Problem,
+             tol: float) -> np.ndarray:
+    """Indices of the candidates, best first, by the exact robustness (see the module)."""
     in_bounds = viol <= tol
     if problem.objective == "min-input":
         meets = in_bounds & (exact >= problem.rho_min)
@@ -337,8 +420,73 @@ def _choose(exact: np.ndarray, l1: np.ndarray, viol: np.ndarray, problem: _Probl
         tier = in_bounds.astype(int)
         value = np.where(in_bounds, exact - problem.input_weight * l1, -viol)
     value = np.where(np.isnan(value), -np.inf, value)
-    order = np.lexsort((-value, -tier))
-    return int(order[0])
+    return np.lexsort((-value, -tier))
+
+
+@dataclass
+class _Pool:
+    """Every candidate so far (float64), with its exact rating."""
+
+    inputs: np.ndarray
+    smooth: np.ndarray
+    sound: np.ndarray
+    states: np.ndarray
+    signal: np.ndarray
+    exact: np.ndarray
+    viol: np.ndarray
+    l1: np.ndarray
+    slot: np.ndarray  # the restart (0..R-1) each candidate came from
+
+
+def _rate(problem: _Problem, result) -> _Pool:
+    """The exact ratings of a run's candidates (each restart's final and best iterate)."""
+    cfg = problem.cfg
+    inputs = np.concatenate([np.asarray(result.final_inputs, float),
+                             np.asarray(result.best_inputs, float)])
+    smooth = np.concatenate([np.asarray(result.final_smooth, float),
+                             np.asarray(result.best_smooth, float)])
+    sound = np.concatenate([np.asarray(result.final_sound, float),
+                            np.asarray(result.best_sound, float)])
+    states, signal = _candidate_trajectories(cfg, inputs, np.asarray(problem.data.x0, float))
+    with jax.enable_x64(True):
+        exact = np.asarray(robustness(cfg.formula, signal), float)
+    bounded = states if cfg.model == "linear" else signal
+    viol = _violation(bounded, problem.bounded_lower, problem.bounded_upper)
+    l1 = np.abs(inputs).sum(axis=(-2, -1))
+    slot = np.tile(np.arange(cfg.restarts), 2)
+    return _Pool(inputs, smooth, sound, states, signal, exact, viol, l1, slot)
+
+
+def _merge(a: _Pool, b: _Pool) -> _Pool:
+    return _Pool(*(np.concatenate([getattr(a, f), getattr(b, f)])
+                   for f in a.__dataclass_fields__))
+
+
+def _hop_data(problem: _Problem, pool: _Pool, order: np.ndarray, options: GradientOptions,
+              round_: int):
+    """Run data whose initial guesses perturb the best candidates (one basin-hopping round).
+
+    The ``E = ceil(R / hop_copies)`` best candidates by the exact rating are each copied
+    ``hop_copies`` times (cycled to R restarts) and every copy's parameters get a normal
+    perturbation of standard deviation ``hop_scale``; the guide term is off.
+    """
+    cfg, d = problem.cfg, problem.data
+    R = cfg.restarts
+    elite = order[: max(1, -(-R // options.hop_copies))]
+    lo, hi = np.asarray(d.input_lower, float), np.asarray(d.input_upper, float)
+    theta = parameters_of_inputs(pool.inputs[elite], lo, hi, cfg.input_map)
+    theta = theta[np.arange(R) % len(elite)]
+    rng = np.random.default_rng([int(options.seed), round_])
+    theta = theta + options.hop_scale * rng.standard_normal(theta.shape)
+    dtype = d.initial.dtype
+    beta = options.hop_beta_start
+    if beta is None:
+        beta = (options.tour_beta_start if options.tour_beta_start is not None
+                else min(200.0 / problem.scale, float(d.beta_end)))
+    return d._replace(initial=jnp.asarray(theta, dtype),
+                      guide_weight=jnp.zeros_like(d.guide_weight),
+                      beta_start=jnp.full_like(d.beta_start, beta),
+                      tour_beta_start=jnp.full_like(d.beta_start, beta))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -382,30 +530,38 @@ def plan_gradient(
     cfg = problem.cfg
     runner, fresh = compiled_runner(cfg, problem.data)
     compile_time = runner.compile_time if fresh else 0.0
-    start = time.perf_counter()
-    result = jax.block_until_ready(runner.run(problem.data))
-    loop_time = time.perf_counter() - start
-
-    rate_start = time.perf_counter()
-    inputs = np.concatenate([np.asarray(result.final_inputs, float),
-                             np.asarray(result.best_inputs, float)])
-    smooth = np.concatenate([np.asarray(result.final_smooth, float),
-                             np.asarray(result.best_smooth, float)])
-    sound = np.concatenate([np.asarray(result.final_sound, float),
-                            np.asarray(result.best_sound, float)])
-    x0 = np.asarray(problem.data.x0, float)
-    states, signal = _candidate_trajectories(cfg, inputs, x0)
-    with jax.enable_x64(True):
-        exact = np.asarray(robustness(cfg.formula, signal), float)
-    bounded = states if cfg.model == "linear" else signal
-    viol = _violation(bounded, problem.bounded_lower, problem.bounded_upper)
-    l1 = np.abs(inputs).sum(axis=(-2, -1))
     tol = float(options.violation_tol)
-    best = _choose(exact, l1, viol, problem, tol)
-    rate_time = time.perf_counter() - rate_start
+    target = problem.rho_min if problem.objective == "min-input" else 0.0
+    loop_time = rate_time = 0.0
+    pool, order, chunks, stopped, hops = None, np.zeros(0, int), 0, False, 0
+    data = problem.data
+    for round_ in range(1 + options.hops):
+        if round_ > 0:
+            top = order[0]
+            met = pool.exact[top] >= target if problem.rho_min is not None else (
+                pool.exact[top] > target)
+            if cfg.stop_when_certified and met and pool.viol[top] <= tol:
+                break
+            data = _hop_data(problem, pool, order, options, round_)
+            hops += 1
+        start = time.perf_counter()
+        result = jax.block_until_ready(runner.run(data))
+        loop_time += time.perf_counter() - start
+        start = time.perf_counter()
+        rated = _rate(problem, result)
+        pool = rated if pool is None else _merge(pool, rated)
+        order = _ranking(pool.exact, pool.l1, pool.viol, problem, tol)
+        rate_time += time.perf_counter() - start
+        chunks += int(result.chunks_run)
+        stopped = stopped or int(result.chunks_run) < cfg.chunks
+        beta_final = float(result.beta_final)
+        if round_ == 0:
+            first_rho = float(pool.exact[order[0]])
+    best = int(order[0])
+    inputs, smooth, sound, states, signal = (pool.inputs, pool.smooth, pool.sound,
+                                             pool.states, pool.signal)
+    exact, viol, l1 = pool.exact, pool.viol, pool.l1
 
-    chunks_run = int(result.chunks_run)
-    beta_final = float(result.beta_final)
     exact_rho = float(exact[best])
     in_bounds = bool(viol[best] <= tol)
     if problem.objective == "min-input":
@@ -418,15 +574,18 @@ def plan_gradient(
         solver_rho = float(smooth[best])
     status = PlanStatus.FEASIBLE if ok else PlanStatus.ITERATION_LIMIT
     R = cfg.restarts
-    per_restart = np.where(viol[:R] <= tol, exact[:R], -np.inf)
-    per_restart = np.maximum(per_restart, np.where(viol[R:] <= tol, exact[R:], -np.inf))
+    per_restart = np.full(R, -np.inf)
+    np.maximum.at(per_restart, pool.slot, np.where(viol <= tol, exact, -np.inf))
     info = {
         "model": cfg.model,
         "restarts": R,
-        "iterations": chunks_run * cfg.chunk_length,
-        "max_iterations": cfg.iterations,
+        "tour_restarts": problem.tours,
+        "iterations": chunks * cfg.chunk_length,
+        "max_iterations": (1 + options.hops) * cfg.iterations,
         "check_every": cfg.chunk_length,
-        "stopped_early": chunks_run < cfg.chunks,
+        "stopped_early": stopped,
+        "hops": hops,
+        "first_round_rho": first_rho,
         "compile_time": compile_time,
         "compiled": fresh,
         "loop_time": loop_time,
@@ -435,12 +594,14 @@ def plan_gradient(
         "sound_rho": float(sound[best]),
         "smooth_variant": "sound" if cfg.sound else "plain",
         "beta_start": float(problem.data.beta_start),
+        "tour_beta_start": float(problem.data.tour_beta_start),
         "beta_final": beta_final,
         "beta_end": float(problem.data.beta_end),
         "rho_cap": float(problem.data.rho_cap),
         "input_weight": problem.input_weight,
         "bounds_violation": float(viol[best]),
-        "chosen": ("final" if best < R else "checkpoint", int(best % R)),
+        "chosen": ("final" if best % (2 * R) < R else "checkpoint", int(pool.slot[best]),
+                   int(best // (2 * R))),
         "restart_exact_rho": per_restart,
         "certified_restarts": int(np.sum(per_restart > (problem.rho_min or 0.0))),
         "signal_scale": problem.scale,

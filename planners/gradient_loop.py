@@ -9,9 +9,13 @@ infinite), rolled out through the linear model or the unicycle, and scored by
 
 with ``rho_beta`` the smooth robustness (`stljax.smooth`), ``|u|_eps = sqrt(u^2 + eps^2) - eps``
 a smooth absolute value and the last term the state bounds as a smooth penalty (widths of
-the finite bounds normalise it). The gradient of the sum over restarts (each restart's loss
-depends only on its own parameters) drives Adam (optax), elementwise, so the restarts stay
-independent. The temperature is annealed geometrically from ``beta_start`` to ``beta_end``.
+the finite bounds normalise it). Restarts that follow a tour (`planners.gradient_init`) add
+``g_k sum_t w_rt ||y_rt[guide channels] - r_rt||^2``, tracking the tour's path ``r_r``, with
+``g_k`` decaying linearly from ``guide_scale`` to 0 over the first ``guide_fraction`` of the
+iterations (a continuation from route following to the specification alone). The gradient
+of the sum over restarts (each restart's loss depends only on its own parameters) drives Adam
+(optax), elementwise, so the restarts stay independent. The temperature is annealed
+geometrically from ``beta_start`` to ``beta_end``.
 
 The iterations run as a `jax.lax.while_loop` over chunks of a `jax.lax.scan` of
 ``chunk_length`` Adam steps (measured faster than a Python loop around a jitted step; see
@@ -64,6 +68,8 @@ class LoopConfig:
         stop_when_certified: end at the first certified checkpoint.
         input_map: ``"tanh"`` (smooth reparametrisation) or ``"clip"`` (projected steps).
         dtype: ``"float32"`` or ``"float64"``.
+        guide_channels: the signal channels the guide term reads (``()``: no guide term).
+        tour_restarts: restarts ``1 .. tour_restarts`` follow tours (their own temperature).
     """
 
     formula: Formula
@@ -80,6 +86,8 @@ class LoopConfig:
     stop_when_certified: bool
     input_map: str = "tanh"
     dtype: str = "float32"
+    guide_channels: tuple[int, ...] = ()
+    tour_restarts: int = 0
 
     @property
     def n_inputs(self) -> int:
@@ -101,14 +109,20 @@ class LoopData(NamedTuple):
         input_weight: lambda; rho_cap: cap of the robustness term; target: the robustness a
             certified plan needs (0, or rho_min).
         beta_start, beta_end: temperature schedule (1/unit of the signal).
+        tour_beta_start: the first temperature of the tour restarts (``1 ..
+            cfg.tour_restarts``); they anneal to ``beta_end`` as well.
         learning_rate, learning_rate_end: Adam's step size in parameter space: constant
             for the first ``1 - refine_fraction`` of the iterations (exploration), then
             decayed geometrically to ``learning_rate_end`` (refinement).
         refine_fraction: the share of the iterations spent refining.
         state_penalty: w, weight of the bounds penalty.
-        init_scale: standard deviation of the initial parameters.
         violation_tol: largest normalised bound violation of an acceptable plan.
-        key: PRNG key of the initial parameters.
+        initial: ``(R, T_u, m)`` initial parameters (`planners.gradient_init`).
+        guide: ``(R, N+1, c)`` reference signal on ``cfg.guide_channels`` (tours).
+        guide_weight: ``(R, N+1)`` weights of the guide term (0 for a restart without one).
+        guide_scale: its weight at the first iteration (1/unit of the signal); it decays
+            linearly to 0 at the share ``guide_fraction`` of the iterations.
+        guide_fraction: see guide_scale.
     """
 
     x0: jax.Array
@@ -120,14 +134,18 @@ class LoopData(NamedTuple):
     rho_cap: jax.Array
     target: jax.Array
     beta_start: jax.Array
+    tour_beta_start: jax.Array
     beta_end: jax.Array
     learning_rate: jax.Array
     learning_rate_end: jax.Array
     refine_fraction: jax.Array
     state_penalty: jax.Array
-    init_scale: jax.Array
     violation_tol: jax.Array
-    key: jax.Array
+    initial: jax.Array
+    guide: jax.Array
+    guide_weight: jax.Array
+    guide_scale: jax.Array
+    guide_fraction: jax.Array
 
 
 class LoopResult(NamedTuple):
@@ -242,16 +260,37 @@ def _evaluate_fn(cfg: LoopConfig):
     return evaluate
 
 
+def _grouped(rho, signal: jax.Array, beta: jax.Array, cfg: LoopConfig) -> jax.Array:
+    """``(R,)`` smooth robustness with temperature ``beta[1]`` for the tour restarts and
+    ``beta[0]`` for the others (one kernel call per group: the kernel takes one scalar)."""
+    k = cfg.tour_restarts
+    if k == 0:
+        return rho(signal, beta[0])
+    tours = np.arange(1, 1 + k)
+    rest = np.concatenate([[0], np.arange(1 + k, cfg.restarts)]).astype(int)
+    value = jnp.zeros(signal.shape[:-2], signal.dtype)
+    value = value.at[tours].set(rho(signal[tours], beta[1]))
+    if rest.size:
+        value = value.at[rest].set(rho(signal[rest], beta[0]))
+    return value
+
+
 def _loss_fn(cfg: LoopConfig, rho=None):
-    """``loss(theta, beta, d)``: the sum over restarts of the module docstring's loss."""
+    """``loss(theta, beta, guide, d)``: the sum over restarts of the module docstring's loss
+    plus ``guide`` times the guide term."""
     rho = smooth_robustness_fn(cfg.formula, sound=cfg.sound) if rho is None else rho
     evaluate = _evaluate_fn(cfg)
+    channels = list(cfg.guide_channels)
 
-    def loss(theta, beta, d: LoopData):
+    def loss(theta, beta, guide, d: LoopData):
         _, signal, viol, cost = evaluate(theta, beta, d)
-        value = rho(signal, beta)
+        value = _grouped(rho, signal, beta, cfg)
         per_restart = (-jnp.minimum(value, d.rho_cap) + d.input_weight * cost
                        + d.state_penalty * jnp.sum(viol * viol, axis=(-2, -1)))
+        if channels:
+            error = signal[..., channels] - d.guide
+            per_restart = per_restart + guide * jnp.sum(
+                d.guide_weight * jnp.sum(error * error, axis=-1), axis=-1)
         return jnp.sum(per_restart)
 
     return loss
@@ -325,7 +364,7 @@ def build_runner(cfg: LoopConfig):
             final_inputs=to_u(out["theta"]), best_inputs=to_u(out["best_theta"]),
             final_smooth=out["smooth"], best_smooth=out["best_smooth"],
             final_sound=out["sound"], best_sound=out["best_sound"],
-            chunks_run=out["chunk"], beta_final=beta_at(out["chunk"] * K - 1),
+            chunks_run=out["chunk"], beta_final=beta_at(out["chunk"] * K - 1)[0],
         )
 
     return run
@@ -334,24 +373,26 @@ def build_runner(cfg: LoopConfig):
 def _stepper(cfg: LoopConfig, grad, d: LoopData):
     """Initial parameters, the optimiser, the temperature schedule and one Adam step."""
     dtype = jnp.dtype(cfg.dtype)
-    R, T_u, m = cfg.restarts, cfg.input_steps, cfg.n_inputs
     total = cfg.iterations
-    theta0 = d.init_scale * jax.random.normal(d.key, (R, T_u, m), dtype)
-    theta0 = theta0.at[0].set(0.0)  # restart 0 starts from the mid-range input
-    theta0 = project(theta0, d.input_lower, d.input_upper, cfg.input_map)
+    theta0 = project(d.initial, d.input_lower, d.input_upper, cfg.input_map)
     opt = optax.scale_by_adam()
     log_ratio = jnp.log(d.beta_end / d.beta_start)
+    log_tour_ratio = jnp.log(d.beta_end / d.tour_beta_start)
     log_lr_ratio = jnp.log(d.learning_rate_end / d.learning_rate)
 
     def fraction(k):
         return k.astype(dtype) / max(total - 1, 1)
 
     def beta_at(k):
-        return d.beta_start * jnp.exp(log_ratio * fraction(k))
+        """``(2,)`` temperatures at step k: of the other restarts and of the tours."""
+        return jnp.stack([d.beta_start * jnp.exp(log_ratio * fraction(k)),
+                          d.tour_beta_start * jnp.exp(log_tour_ratio * fraction(k))])
 
     def step(carry, k):
         theta, opt_state = carry
-        g = grad(theta, beta_at(k), d)
+        guide = d.guide_scale * jnp.clip(1.0 - fraction(k) / jnp.maximum(d.guide_fraction,
+                                                                          1e-9), 0.0, 1.0)
+        g = grad(theta, beta_at(k), guide, d)
         direction, opt_state = opt.update(g, opt_state, theta)
         refine = jnp.clip((fraction(k) - 1.0 + d.refine_fraction)
                           / jnp.maximum(d.refine_fraction, 1e-9), 0.0, 1.0)

@@ -4,6 +4,7 @@ the best restart is chosen by the exact robustness; compilation is reused; the u
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import jax
 import numpy as np
@@ -46,7 +47,8 @@ def test_plan_is_consistent_with_dynamics_bounds_and_exact_kernels(reach_avoid, 
     assert plan.objective == pytest.approx(plan.exact_rho)  # max-rho with lambda = 0
     # The sound smooth robustness is a lower bound of the exact one.
     assert plan.info["sound_rho"] <= plan.exact_rho + 1e-5
-    assert plan.info["iterations"] == 600 and plan.info["restarts"] == 32
+    assert plan.info["restarts"] == 32 and plan.info["tour_restarts"] == 16
+    assert plan.info["hops"] == 1 and plan.info["iterations"] == 2 * 600
     assert plan.build_time >= 0 and plan.solve_time > 0 and plan.mip_gap is None
 
 
@@ -68,11 +70,20 @@ def test_second_call_and_new_numbers_do_not_compile_again(reach_avoid, plan):
     assert other.objective == pytest.approx(other.exact_rho - 0.01 * other.input_l1)
 
 
+def test_basin_hopping_keeps_the_first_round_and_can_only_improve(reach_avoid, plan):
+    single = plan_gradient(reach_avoid, options=replace(QUICK, hops=0))
+    assert single.info["hops"] == 0 and single.info["iterations"] == 600
+    assert not single.info["compiled"]  # the hops reuse the same program
+    assert single.exact_rho == pytest.approx(plan.info["first_round_rho"], abs=1e-12)
+    assert plan.exact_rho >= single.exact_rho
+
+
 def test_stop_when_certified_ends_early(reach_avoid):
     opts = GradientOptions(restarts=32, iterations=600, check_every=10, stop_when_certified=True)
     fast = plan_gradient(reach_avoid, options=opts)
     assert fast.satisfied
     assert fast.info["stopped_early"] and fast.info["iterations"] < 600
+    assert fast.info["hops"] == 0  # certified in the first round: no basin hopping
 
 
 def test_min_input_objective_meets_rho_min(reach_avoid):
@@ -128,6 +139,12 @@ def test_errors_are_clear(reach_avoid):
         GradientOptions(learning_rate=-1.0)
     with pytest.raises(ValueError, match="refine_fraction must be in"):
         GradientOptions(refine_fraction=2.0)
+    with pytest.raises(ValueError, match="tour_fraction must be in"):
+        GradientOptions(tour_fraction=-0.1)
+    with pytest.raises(ValueError, match="hops must be a non-negative integer, got -1"):
+        GradientOptions(hops=-1)
+    with pytest.raises(ValueError, match="hop_scale must be a non-negative"):
+        GradientOptions(hop_scale=float("nan"))
     with pytest.raises(ValueError, match="objective must be one of"):
         plan_gradient(reach_avoid, objective="fastest", options=QUICK)
     with pytest.raises(ValueError, match="shorter than the spec's horizon 10"):
