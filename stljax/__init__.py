@@ -36,6 +36,7 @@ from stljax.results import Summary
 from stljax.results import VerificationResult
 from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import robustness
+from stljax.robustness import robustness_fn
 from stljax.robustness import robustness_trace
 from stljax.smooth import smooth_robustness
 from stljax.smooth import smooth_robustness_trace
@@ -81,6 +82,7 @@ __all__ = [
     "parse",
     "predicates",
     "robustness",
+    "robustness_fn",
     "robustness_trace",
     "smooth_error_bound",
     "smooth_robustness",

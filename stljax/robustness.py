@@ -24,11 +24,12 @@ the last sample, and an empty window gives the identity of its min/max (+inf for
 release, -inf for eventually and until).
 
 NaN. `robustness` is NaN for a trajectory with a NaN anywhere in it, also where no operator
-would propagate it: the value of every maximal pointwise subtree (no temporal operator below)
-gets a term that is 0, or NaN when any channel of that sample is NaN (nearly free: it reads
-the cache lines the predicates read anyway), and the times no predicate reads are checked
-separately. Every evaluated value reaches the root through NaN-propagating min/max, which is
-why a strict until does not evaluate its left operand at the last ``t'``. In traces, NaN
+would propagate it: a NaN in a channel that a predicate reads makes the predicate NaN, and the
+value of every maximal pointwise subtree (no temporal operator below) gets a term that is 0,
+or NaN when one of the channels its predicates do not read is NaN at that sample (nearly
+free: it reads the cache lines the predicates read anyway); the times no predicate reads are
+checked separately. Every evaluated value reaches the root through NaN-propagating min/max,
+which is why a strict until does not evaluate its left operand at the last ``t'``. In traces, NaN
 propagates the same way, so a time whose evaluation reads a NaN sample is NaN. Infinite
 samples follow IEEE arithmetic. XLA:CPU's YNNPACK fusions drop NaN in min/max reductions
 (jaxlib 0.10), so the kernels are compiled without them (`_XLA_OPTIONS`), and reductions are
@@ -51,7 +52,18 @@ How it is fast (DESIGN.md, "Exact kernels"):
   over the signal. A ``(..., T, n) @ (n, P)`` matrix product measured about 3x slower on
   XLA:CPU for ``n = 4`` (a dot with a 4-long contraction, its output written to memory), and
   it would form ``0 * inf`` for infinite samples on channels a predicate does not read.
+* Operands stored once. A window or until reads its operand several times, and XLA:CPU
+  fuses a cheap elementwise producer into each consumer, so every consumer would read the
+  whole interleaved ``(B, T, n)`` signal again (5 reads of it for the nav spec's trace). The
+  operand of every temporal operator (but a plain reduction at a single time, which stays
+  fused) is computed in a `jax.lax.cond` whose two branches are the same function: a
+  branch's result is a buffer that the consumers read. Measured 1.3-1.6x faster traces on
+  XLA:CPU (`jax.lax.optimization_barrier` does not do this: XLA:CPU removes it before
+  fusion). A `(B, L)` plane is 4x smaller than the signal it is computed from.
 * Windows and until in O(T) whatever the width (`stljax.windows`).
+
+`robustness_fn` returns the kernel as a pure function of the signal, to be traced inside a
+caller's own `jax.jit` (which then decides the compiler options).
 
 Internals for reuse (e.g. by diagnostics that follow the arg-min/arg-max chain): `build_plan`
 turns a formula into its plan and predicates, and `_evaluate` returns the root trace and,
@@ -64,6 +76,7 @@ import collections
 import functools
 import math
 import numbers
+from collections.abc import Callable
 from collections.abc import Sequence
 from dataclasses import dataclass
 from dataclasses import field
@@ -204,7 +217,8 @@ class _Evaluator:
         truncate: the truncated semantics (every node defined on ``[0, T-1]``).
         record: when not None, filled with ``path -> (lo, trace)`` for every evaluated node.
         nan_check: add to the value of every maximal pointwise subtree that reads the signal
-            a term that is 0, or NaN where any channel of the sample is NaN, so that a NaN
+            a term that is 0, or NaN where a channel its predicates do not read is NaN (a
+            NaN in a channel they read makes the value NaN anyway), so that a NaN
             anywhere in the samples the formula reads reaches the result (a NaN-propagating
             min/max keeps it); `covered` lists those times.
     """
@@ -218,7 +232,7 @@ class _Evaluator:
     nan_check: bool = False
     covered: list[tuple[int, int]] = field(default_factory=list)
     _planes: dict[tuple[int, int, int], jax.Array] = field(default_factory=dict)
-    _nan_terms: dict[tuple[int, int], jax.Array] = field(default_factory=dict)
+    _nan_terms: dict[tuple[int, int, tuple[int, ...]], jax.Array] = field(default_factory=dict)
     _in_pointwise: bool = False
 
     @property
@@ -252,12 +266,44 @@ class _Evaluator:
         if self.nan_check and node.pointwise and node.reads and not self._in_pointwise:
             # the top of a pointwise subtree: one NaN term for all its predicates
             self._in_pointwise = True
-            out = getattr(self, "_" + node.kind)(node, lo, hi, path) + self.nan_term(lo, hi)
+            out = getattr(self, "_" + node.kind)(node, lo, hi, path)
             self._in_pointwise = False
+            term = self.nan_term(lo, hi, _read_channels(node))
+            if term is not None:
+                out = out + term
         else:
             out = getattr(self, "_" + node.kind)(node, lo, hi, path)
         if self.record is not None:
             self.record[path] = (lo, out)
+        return out
+
+    def evaluate_stored(
+        self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]
+    ) -> jax.Array:
+        """`evaluate`, with the node's value written to memory once (for a window's operand).
+
+        A window or scan reads its operand several times, and XLA:CPU fuses a cheap
+        elementwise producer into every consumer: each would read the whole interleaved
+        ``(B, T, n)`` signal again to recompute the predicates (or recompute a window below).
+        The value is computed in one branch of a `jax.lax.cond` whose two branches are the
+        same function (so the predicate, which XLA cannot fold, does not matter): a branch's
+        result is a buffer, which the consumers read. Not done when recording traces (the
+        branch's inner values cannot leave it) or for a node that reads no signal.
+        """
+        if not node.reads or self.record is not None:
+            return self.evaluate(node, lo, hi, path)
+        covered: list[tuple[int, int]] = []
+
+        def branch(signal: jax.Array, weights: jax.Array, bounds: jax.Array) -> jax.Array:
+            sub = _Evaluator(signal, weights, bounds, self.strict, self.truncate,
+                             nan_check=self.nan_check)
+            out = sub.evaluate(node, lo, hi, path)
+            covered.extend(sub.covered)
+            return out
+
+        pred = jnp.isnan(self.bounds[_first_predicate(node)])
+        out = jax.lax.cond(pred, branch, branch, self.signal, self.weights, self.bounds)
+        self.covered.extend(sorted(set(covered)))
         return out
 
     def _children(self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]) -> list:
@@ -278,14 +324,23 @@ class _Evaluator:
             self._planes[key] = self.signal[:, lo : hi + 1, c]
         return self._planes[key]
 
-    def nan_term(self, lo: int, hi: int) -> jax.Array:
-        """``(B, L)``: 0, or NaN at the times ``lo..hi`` where some channel is NaN."""
-        key = (lo, hi)
+    def nan_term(self, lo: int, hi: int, read: frozenset[int]) -> jax.Array | None:
+        """``(B, L)``: 0, or NaN at the times ``lo..hi`` where a channel not in ``read`` is NaN.
+
+        A NaN in a channel that a predicate of the subtree reads reaches the subtree's value
+        through the predicate's arithmetic and the NaN-propagating min/max, so only the other
+        channels need the term (None when there are none). Either way the times ``lo..hi``
+        are then covered for every channel.
+        """
+        self.covered.append((lo, hi))
+        rest = tuple(c for c in range(self.n) if c not in read)
+        if not rest:
+            return None
+        key = (lo, hi, rest)
         if key not in self._nan_terms:
-            self.covered.append(key)
             # a NaN-propagating max over the channels, then min(max(x, 0), 0): 0 for every
             # number (inf included), NaN for NaN
-            top = functools.reduce(jnp.maximum, [self.plane(c, lo, hi) for c in range(self.n)])
+            top = functools.reduce(jnp.maximum, [self.plane(c, lo, hi) for c in rest])
             self._nan_terms[key] = jnp.minimum(jnp.maximum(top, 0), 0)
         return self._nan_terms[key]
 
@@ -327,10 +382,11 @@ class _Evaluator:
         c_hi = c_last if node.end is None else min(hi + node.end, c_last)
         if c_lo > c_hi:  # every window is empty (truncated semantics only)
             return self.full(length, windows.identity(kind, self.dtype))
-        x = self.evaluate(child, c_lo, c_hi, path + (0,))
+        if length == 1:  # a plain reduction, fused with the child's computation
+            return windows.reduce(self.evaluate(child, c_lo, c_hi, path + (0,)), kind,
+                                  keepdims=True)
+        x = self.evaluate_stored(child, c_lo, c_hi, path + (0,))
         ident = windows.identity(kind, x.dtype)
-        if length == 1:
-            return windows.reduce(x, kind, keepdims=True)
         if node.end is None:  # suffix min/max, to the last defined time
             head = x[:, :length]
             out = windows.cumulative(head, kind, reverse=True)
@@ -361,7 +417,7 @@ class _Evaluator:
         e_hi = last if b is None else min(hi + b, last)
         if lo + a > e_hi:  # every window is empty (truncated semantics only)
             return self.full(length, -jnp.inf)
-        right = self.evaluate(right_node, lo + a, e_hi, path + (1,))
+        right = self.evaluate_stored(right_node, lo + a, e_hi, path + (1,))
         right = -right if negate else right
         # strict: left is read up to t' - 1 only, so never at e_hi (+inf, the min's identity,
         # stands there); evaluating exactly what is read keeps `covered` exact for NaN
@@ -369,10 +425,25 @@ class _Evaluator:
         if left_hi < lo:
             left = self.full(e_hi - lo + 1, jnp.inf)
         else:
-            left = self.evaluate(left_node, lo, left_hi, path + (0,))
+            left = self.evaluate_stored(left_node, lo, left_hi, path + (0,))
             left = -left if negate else left
             left = windows.pad_end(left, e_hi - lo + 1, jnp.inf)
         return _until_arrays(left, right, a, b, length, self.strict)
+
+
+@functools.cache
+def _read_channels(node: PlanNode) -> frozenset[int]:
+    """The channels that the predicates below ``node`` read."""
+    if node.kind == "pred":
+        return frozenset(node.channels)
+    return frozenset().union(*(_read_channels(c) for c in node.children))
+
+
+def _first_predicate(node: PlanNode) -> int:
+    """The index of the first predicate below ``node`` (which reads the signal)."""
+    if node.kind == "pred":
+        return node.index
+    return _first_predicate(next(c for c in node.children if c.reads))
 
 
 def _until_arrays(
@@ -588,12 +659,8 @@ def _as_signal(signal: ArrayLike) -> jax.Array:
     return jnp.asarray(signal)
 
 
-def _prepare(
-    formula: Formula, signal: ArrayLike, until: object
-) -> tuple[PlanNode, jax.Array, jax.Array, jax.Array, bool]:
-    strict = _check_until(until)
-    plan, preds = build_plan(formula)
-    x = _as_signal(signal)
+def _check_signal(x: jax.Array, preds: Sequence[Predicate]) -> int:
+    """The number of channels the predicates need, after checking ``x``'s rank and width."""
     if x.ndim < 2:
         raise SignalError(
             f"signal must have shape (..., T, n) with at least 2 dimensions, got shape {x.shape}"
@@ -604,6 +671,16 @@ def _prepare(
             f"formula reads channel {needed - 1}, so it needs {needed} channels, but the "
             f"signal has {x.shape[-1]} (shape {x.shape})"
         )
+    return needed
+
+
+def _prepare(
+    formula: Formula, signal: ArrayLike, until: object
+) -> tuple[PlanNode, jax.Array, jax.Array, jax.Array, bool]:
+    strict = _check_until(until)
+    plan, preds = build_plan(formula)
+    x = _as_signal(signal)
+    needed = _check_signal(x, preds)
     weights, bounds = _predicate_arrays(preds, needed, np.dtype(x.dtype))
     return plan, x, jnp.asarray(weights), jnp.asarray(bounds), strict
 
@@ -612,6 +689,22 @@ def _check_time(t: object) -> int:
     if isinstance(t, bool) or not isinstance(t, numbers.Integral):
         raise SignalError(f"t must be an integer time step, got {t!r}")
     return int(t)
+
+
+def _check_time_range(t: int, T: int, plan: PlanNode, truncate: bool) -> None:
+    if truncate:
+        if not 0 <= t < T:
+            raise SignalError(f"t must be in [0, T-1] = [0, {T - 1}], got {t}")
+        return
+    if t < 0:
+        raise SignalError(f"t must be >= 0, got {t}")
+    required = t + plan.horizon + 1
+    if T < required:
+        raise SignalError(
+            f"robustness at t={t} needs at least {required} samples (horizon "
+            f"{plan.horizon}), but the signal has T={T}; pass truncate=True for the "
+            "truncated semantics"
+        )
 
 
 def robustness(
@@ -652,20 +745,7 @@ def robustness(
     """
     plan, x, weights, bounds, strict = _prepare(formula, signal, until)
     t = _check_time(t)
-    T = x.shape[-2]
-    if truncate:
-        if not 0 <= t < T:
-            raise SignalError(f"t must be in [0, T-1] = [0, {T - 1}], got {t}")
-    else:
-        if t < 0:
-            raise SignalError(f"t must be >= 0, got {t}")
-        required = t + plan.horizon + 1
-        if T < required:
-            raise SignalError(
-                f"robustness at t={t} needs at least {required} samples (horizon "
-                f"{plan.horizon}), but the signal has T={T}; pass truncate=True for the "
-                "truncated semantics"
-            )
+    _check_time_range(t, x.shape[-2], plan, truncate)
     return _jitted("robustness")(
         x, weights, bounds, plan=plan, t=t, strict=strict, truncate=bool(truncate)
     )
@@ -707,3 +787,63 @@ def robustness_trace(
     return _jitted("robustness_trace")(
         x, weights, bounds, plan=plan, strict=strict, truncate=bool(truncate)
     )
+
+
+def robustness_fn(
+    formula: Formula,
+    *,
+    t: int = 0,
+    until: UntilConvention = "inclusive",
+    truncate: bool = False,
+) -> Callable[[ArrayLike], Robustness]:
+    """A pure, traceable ``signal -> robustness at t`` for use inside the caller's own jit.
+
+    `robustness` is itself jitted, with XLA options of its own, and so cannot be traced inside
+    another `jax.jit`; the function returned here can (and under `jax.vmap`, `jax.grad`,
+    `jax.lax.scan`, ...). It computes the same values as `robustness`. The caller's jit
+    decides the compiler options: the kernels use only elementwise min/max (never a min/max
+    reduction primitive), which XLA:CPU's YNNPACK fusions leave alone in jaxlib 0.10, so NaN
+    still propagates under the default options. The formula's structure and numbers are
+    fixed when the function is made (its predicates become constants of the caller's
+    computation); the signal's shape is checked when the function is traced.
+
+    Args:
+        formula: any formula (time in steps).
+        t: evaluation time step (see `robustness`).
+        until: ``"inclusive"`` or ``"strict"`` (see `robustness`).
+        truncate: use the truncated semantics (see `robustness`).
+
+    Returns:
+        A function of a ``(..., T, n)`` signal returning the ``(...)`` robustness at ``t``, in
+        the signal dtype. It raises `SignalError` (when traced) for a signal of the wrong
+        rank, too few channels or samples.
+
+    Raises:
+        SignalError: ``t`` is not an integer.
+        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`.
+        TypeError: ``formula`` is not a `Formula`.
+
+    >>> import jax, numpy as np
+    >>> from stljax.formula import Predicate, eventually
+    >>> rho = robustness_fn(eventually(Predicate((0,), (1.0,), 0.5), 0, 2))
+    >>> float(jax.jit(lambda s: rho(2 * s))(np.array([[0.0], [0.5], [0.125]])))
+    0.5
+    """
+    strict = _check_until(until)
+    t = _check_time(t)
+    plan, preds = build_plan(formula)
+    truncate = bool(truncate)
+
+    def rho(signal: ArrayLike) -> Robustness:
+        x = _as_signal(signal)
+        needed = _check_signal(x, preds)
+        _check_time_range(t, x.shape[-2], plan, truncate)
+        weights, bounds = _predicate_arrays(preds, needed, np.dtype(x.dtype))
+        flat = _flatten_batch(x)
+        out, _ = _evaluate(
+            plan, flat, jnp.asarray(weights), jnp.asarray(bounds), t, t, strict=strict,
+            truncate=truncate, nan_check=True,
+        )
+        return out[:, 0].reshape(x.shape[:-2])
+
+    return rho

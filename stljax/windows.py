@@ -56,7 +56,14 @@ max(g1, min(g2, a1)))``. So the block until is two scans, one backward (clamps a
 suffix-min together) and one forward.
 
 All scans use `_scan`, a radix-4 scan (O(n) work, O(log n) depth) that XLA:CPU runs faster than
-`jax.lax.associative_scan`.
+`jax.lax.associative_scan`. Measured alternatives for a suffix min over ``(1e5, 1000)`` float32
+on XLA:CPU (process CPU time, relative to radix 4): radix 2, 8 and 16 1.4x, 1.2x and 1.2x
+slower; blocked scans (blocks of 4-40 samples scanned by sequential column ops or by masked
+doubling, a scan of the block totals, one combine pass) 1.1-3.5x slower, as XLA does not
+vectorise the column/stack pattern (doubling over the whole axis needs 10 passes). A sequential
+`jax.lax.fori_loop` over time is 3x faster, but only on a time-major ``(T, B)`` array: the
+transposes to and from it cost more than it saves, and a ``(B / W, T, W)`` lane layout makes the
+loop slower than radix 4.
 """
 
 from __future__ import annotations

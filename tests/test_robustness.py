@@ -223,6 +223,40 @@ def test_robustness_at_t_matches_reference(
     assert_close(np.asarray(got).reshape(-1), expected, dtype)
 
 
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    formula=formulas(n_channels=2, max_leaves=8, max_end=4),
+    seed=st.integers(0, 2**32 - 1),
+    until_convention=st.sampled_from(UNTIL_CONVENTIONS),
+    with_nan=st.booleans(),
+)
+def test_recorded_evaluation_equals_the_stored_one(formula, seed, until_convention, with_nan):
+    # record=True (diagnostics) evaluates without the lax.cond that stores window operands
+    # (here eagerly, op by op: predicates may round differently from the fused kernel)
+    rng = np.random.default_rng(seed)
+    length = horizon(formula) + 1 + int(rng.integers(0, 3))
+    signal = _signal(rng, (2, length, 2), False)
+    if with_nan:
+        signal[1, rng.integers(0, length), rng.integers(0, 2)] = np.nan
+    plan, preds = robustness_module.build_plan(formula)
+    weights, bounds = robustness_module._predicate_arrays(preds, 2, np.dtype(np.float64))
+    strict = until_convention == "strict"
+    hi = length - 1 - horizon(formula)
+    got = np.asarray(robustness_trace(formula, signal, until=until_convention))
+    recorded, record = robustness_module._evaluate(
+        plan, jnp.asarray(signal), jnp.asarray(weights), jnp.asarray(bounds), 0, hi,
+        strict=strict, truncate=False, record=True,
+    )
+    np.testing.assert_allclose(np.asarray(recorded), got, rtol=1e-12, atol=1e-12)
+    assert record[()][1] is recorded
+    rho = np.asarray(robustness(formula, signal, until=until_convention))
+    at_0, _ = robustness_module._evaluate(
+        plan, jnp.asarray(signal), jnp.asarray(weights), jnp.asarray(bounds), 0, 0,
+        strict=strict, truncate=False, record=True, nan_check=True,
+    )
+    np.testing.assert_allclose(np.asarray(at_0)[:, 0], rho, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize(
     ("formula", "until_convention"),
     [
