@@ -65,6 +65,8 @@ from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import PlanNode
 from stljax.robustness import UntilConvention
 from stljax.robustness import _as_signal
+from stljax.robustness import _check_time
+from stljax.robustness import _check_time_range
 from stljax.robustness import build_plan
 from stljax.types import ArrayLike
 from stljax.types import Robustness
@@ -348,23 +350,6 @@ def _prepare(formula: Formula, signal: ArrayLike, until: object, beta: object
     return prep, x
 
 
-def _check_length(plan: PlanNode, T: int, t: int, truncate: bool) -> None:
-    if isinstance(t, bool) or not isinstance(t, int | np.integer):
-        raise SignalError(f"t must be an integer time step, got {t!r}")
-    if truncate:
-        if not 0 <= t < T:
-            raise SignalError(f"t must be in [0, T-1] = [0, {T - 1}], got {t}")
-        return
-    if t < 0:
-        raise SignalError(f"t must be >= 0, got {t}")
-    required = t + plan.horizon + 1
-    if T < required:
-        raise SignalError(
-            f"robustness at t={t} needs at least {required} samples (horizon {plan.horizon}), "
-            f"but the signal has T={T}; pass truncate=True for the truncated semantics"
-        )
-
-
 def smooth_robustness(
     formula: Formula,
     signal: ArrayLike,
@@ -399,7 +384,8 @@ def smooth_robustness(
         ValueError: ``beta`` not a positive finite scalar, or an unknown ``until``.
     """
     prep, x = _prepare(formula, signal, until, beta)
-    _check_length(prep.plan, x.shape[-2], t, truncate)
+    t = _check_time(t)
+    _check_time_range(t, x.shape[-2], prep.plan, truncate)
     return _smooth_at(x, jnp.asarray(prep.weights), jnp.asarray(prep.bounds), beta,
                       plan=prep.plan, t=int(t), sound=bool(sound), strict=prep.strict,
                       truncate=bool(truncate))
@@ -471,7 +457,7 @@ def smooth_robustness_fn(
             raise SignalError(
                 f"signal must have shape (..., T, n >= {needed}), got {tuple(signal.shape)}"
             )
-        _check_length(prep.plan, signal.shape[-2], t, truncate)
+        _check_time_range(_check_time(t), signal.shape[-2], prep.plan, truncate)
         w = jnp.asarray(weights, signal.dtype)
         b = jnp.asarray(bounds, signal.dtype)
         return _at(signal, w, b, beta, plan=prep.plan, t=int(t), sound=bool(sound),
