@@ -5,6 +5,7 @@ from stljax.errors import FormulaError
 from stljax.errors import ParseError
 from stljax.errors import RegionError
 from stljax.errors import SignalError
+from stljax.errors import TrajectoryFileError
 from stljax.formula import Always
 from stljax.formula import And
 from stljax.formula import Eventually
@@ -41,7 +42,6 @@ from stljax.robustness import robustness_trace
 from stljax.smooth import smooth_robustness
 from stljax.smooth import smooth_robustness_trace
 from stljax.smooth_bound import smooth_error_bound
-from stljax.trajectories import TrajectoryFileError
 from stljax.trajectory_files import open_trajectories
 from stljax.verify import verify
 

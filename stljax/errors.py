@@ -58,3 +58,29 @@ class RegionsFileError(ValueError):
         self.message = message
         where = self.path if key is None else f"{self.path}, [{key}]"
         super().__init__(f"{where}: {message}")
+
+
+class TrajectoryFileError(ValueError):
+    """A trajectory file cannot be read.
+
+    Attributes:
+        path: the file.
+        message: what is wrong, without location.
+        row: 1-based row of a CSV file (the header is row 1), or None.
+        column: column name (CSV) or archive member (NPZ) at fault, or None.
+    """
+
+    def __init__(
+        self, path: str | os.PathLike, message: str, *, row: int | None = None,
+        column: str | None = None,
+    ) -> None:
+        self.path = str(path)
+        self.message = message
+        self.row = row
+        self.column = column
+        where = [self.path]
+        if row is not None:
+            where.append(f"row {row}")
+        if column is not None:
+            where.append(f"column {column!r}")
+        super().__init__(f"{', '.join(where)}: {message}")

@@ -20,12 +20,13 @@ Files (``.npy``, ``.npz``, ``.csv``) are opened by `stljax.trajectory_files`.
 from __future__ import annotations
 
 import mmap
-import os
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from stljax.errors import TrajectoryFileError
 
 __all__ = [
     "ALIGNMENT",
@@ -37,32 +38,6 @@ __all__ = [
     "aligned_empty",
     "float_dtype",
 ]
-
-
-class TrajectoryFileError(ValueError):
-    """A trajectory file cannot be read.
-
-    Attributes:
-        path: the file.
-        message: what is wrong, without location.
-        row: 1-based row of a CSV file (the header is row 1), or None.
-        column: column name (CSV) or archive member (NPZ) at fault, or None.
-    """
-
-    def __init__(
-        self, path: str | os.PathLike, message: str, *, row: int | None = None,
-        column: str | None = None,
-    ) -> None:
-        self.path = str(path)
-        self.message = message
-        self.row = row
-        self.column = column
-        where = [self.path]
-        if row is not None:
-            where.append(f"row {row}")
-        if column is not None:
-            where.append(f"column {column!r}")
-        super().__init__(f"{', '.join(where)}: {message}")
 
 
 # ---------------------------------------------------------------------------------------------
