@@ -13,7 +13,8 @@ Also a script: ``python benchmarks/bench_milp.py [--full | --issue] [--time-limi
 objective, gap, times and sizes, and the ratio of the standard encoding's solve time to ours
 (``--issue``: the sizes quoted in issue 5, e.g. ``narrow-passage@21``, ``go-to-goal@200``).
 ``--formulations NAME`` compares the formulation measures (tight M, reachable bounds, value
-cuts, convex-hull rows, symmetry breaking, a gradient warm start) on one scenario.
+cuts, convex-hull rows, symmetry breaking, a gradient warm start, lazy rows) on one scenario;
+``--warm-vs-cold NAME ...`` times `plan_milp` cold and warm-started from a gradient plan.
 """
 
 from __future__ import annotations
@@ -260,6 +261,31 @@ def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
               f"rows={plan.model_size.n_rows:5d} nodes={plan.info['node_count']}", flush=True)
 
 
+def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
+                     time_limit: float = 120.0) -> None:
+    """`plan_milp` (max-rho, 1 thread) cold and warm-started from a gradient plan
+    (``--warm-vs-cold NAME ...``): best of ``repeat`` wall times, the warm start's completion
+    solve included."""
+    from planners.gradient import GradientOptions
+    from planners.gradient import plan_gradient
+
+    for name in names:
+        sc = load_scenario(name).with_options(objective="max-rho")
+        seed = plan_gradient(sc, options=GradientOptions(restarts=restarts))
+        best = {}
+        for label, extra in (("cold", {}), ("warm", {"warm_start": seed})):
+            times, plan = [], None
+            for _ in range(repeat):
+                start = time.perf_counter()
+                plan = plan_milp(sc, threads=1, time_limit=time_limit, **extra)
+                times.append(time.perf_counter() - start)
+            best[label] = (min(times), plan.objective)
+        (cold, obj_c), (warm, obj_w) = best["cold"], best["warm"]
+        print(f"{name:18s} gradient rho {seed.exact_rho:8.4g}  cold {cold:6.2f} s  "
+              f"warm {warm:6.2f} s  speed-up {cold / warm:5.2f}x  optima {obj_c:.6g} / "
+              f"{obj_w:.6g}", flush=True)
+
+
 def main(argv: list[str]) -> int:
     full = "--full" in argv or FULL
     limit = TIME_LIMIT
@@ -275,6 +301,9 @@ def main(argv: list[str]) -> int:
             names.extend(ISSUE)
         elif arg == "--formulations":
             run_formulations(next(it), full=True, time_limit=limit)
+            return 0
+        elif arg == "--warm-vs-cold":
+            run_warm_vs_cold(list(it) or list(SCENARIOS))
             return 0
         elif not arg.startswith("--"):
             names.append(arg)
