@@ -154,8 +154,9 @@ def plan_milp(
         polish: fix the binaries and re-solve the LP after the MIP (exact 0/1 binaries).
         diagnose: on infeasibility, re-solve max-rho to name the failing sub-specification.
         lazy: lazy row generation for root conjuncts ``G[a,b] psi`` with a branching body
-            (`planners.milp_lazy`; strong encoding): the same optimum with far fewer binaries.
-            True for the default `LazyOptions`, or options; False encodes every instance.
+            and at least `LazyOptions.min_instances` (60) instances (`planners.milp_lazy`;
+            strong encoding): the same optimum with far fewer binaries. True for the default
+            `LazyOptions`, or options; False encodes every instance.
         verbose: HiGHS console output.
 
     Returns:
@@ -184,7 +185,8 @@ def plan_milp(
                          verbose=verbose)
     if lazy is not False and encoding == "strong":
         lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
-        base, parts = split_lazy(nnf(sc.formula), sc.horizon)
+        base, parts = split_lazy(nnf(sc.formula), sc.horizon,
+                                 min_instances=lazy_options.min_instances)
         if parts:
             return _plan_lazy(sc, base, parts, lazy_options, encode_kwargs, solve_kwargs,
                               diagnose=diagnose)

@@ -74,16 +74,15 @@ class LazyOptions:
     """How instances are activated.
 
     Each round is a whole MILP solve, so row generation pays when few of many instances
-    matter (long horizons: Go-To-Goal's 201 instances, 77 activated) and loses when most of
-    them do (short stlpy horizons, where the max-rho optimum touches many instances). Hence a
-    part with violations is activated whole when it is short or mostly active already.
+    matter (long horizons: Go-To-Goal's 201 instances, 77 activated; 3.1x faster) and loses
+    when the full model is small anyway (the stlpy problems' 11-31 instances: the extra first
+    round cost 10-70 % there, measured with `benchmarks/bench_milp.py`). Hence short parts are
+    encoded whole from the start, and a part is activated whole once it is mostly active.
 
     Attributes:
         dilation: also activate the instances within this many steps of a violated one.
         max_rounds: give up row generation after this many solves and solve the full model.
-        min_instances: a part with fewer instances is activated whole at its first violation
-            (the first round, without any of its rows, is kept: when it meets every instance,
-            as in either-or, nothing more is solved).
+        min_instances: parts with fewer instances are not generated lazily (`split_lazy`).
         full_fraction: a part is activated whole once more than this fraction of its
             instances would be active.
     """
@@ -143,7 +142,7 @@ def needs_binaries(formula: Formula) -> bool:
 
 
 def split_lazy(
-    formula_nnf: Formula, horizon: int, *, truncate: bool = False
+    formula_nnf: Formula, horizon: int, *, truncate: bool = False, min_instances: int = 0
 ) -> tuple[Formula, tuple[LazyPart, ...]]:
     """The root conjuncts that are always-windows over a branching body, and the rest.
 
@@ -151,6 +150,7 @@ def split_lazy(
         formula_nnf: the specification in negation normal form, required at ``t = 0``.
         horizon: the model's last time index T.
         truncate: the truncated semantics (windows cut at T).
+        min_instances: such conjuncts with fewer instances stay in the base.
 
     Returns:
         ``(base, parts)``: the conjunction of the other conjuncts (`TrueF` when none) and one
@@ -165,7 +165,7 @@ def split_lazy(
             first, last = window_bounds(zero, c.start, c.end, horizon, truncate=truncate,
                                         child_horizon=formula_horizon(c.child), what=str(c))
             times = np.arange(int(first[0]), int(last[0]) + 1, dtype=np.int64)
-            if times.size:
+            if times.size and times.size >= min_instances:
                 parts.append(LazyPart(conjunct=c, body=c.child, times=times))
                 continue
         keep.append(c)
@@ -263,8 +263,7 @@ def solve_lazy(
                                active[i])
             if bad.size:
                 grown = np.union1d(active[i], _dilate(bad, part, options.dilation))
-                if (part.times.size < options.min_instances
-                        or grown.size > options.full_fraction * part.times.size):
+                if grown.size > options.full_fraction * part.times.size:
                     grown = part.times
                 added += grown.size - active[i].size
                 active[i] = grown

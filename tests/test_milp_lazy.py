@@ -91,6 +91,8 @@ def test_split_lazy_takes_only_branching_always_conjuncts():
     assert base == TrueF() and len(parts) == 1
     base, parts = split_lazy(goal, 10)
     assert base == goal and parts == ()
+    base, parts = split_lazy(And((avoid, goal)), 10, min_instances=12)  # 11 instances
+    assert base == And((avoid, goal)) and parts == ()
 
 
 def test_violated_instances_use_the_exact_robustness():
@@ -126,12 +128,16 @@ def test_max_rho_matches_the_full_model():
 def test_stlpy_scenarios_match_the_full_model(name):
     sc = load_scenario(name).with_constants(T=10) if name != "either-or" else (
         load_scenario(name).with_constants(T=10, dwell=2, latest=8))
-    check_against_full(sc, plan_milp(sc))
+    check_against_full(sc, plan_milp(sc, lazy=LazyOptions(min_instances=0)))
 
 
-def test_default_activates_short_parts_whole():
-    sc = short_go_to_goal()
-    plan = plan_milp(sc)  # 41 instances < min_instances: whole at the first violation
+def test_default_encodes_short_parts_whole():
+    plan = plan_milp(short_go_to_goal())  # 41 instances < min_instances: no row generation
+    assert "lazy" not in plan.info
+
+
+def test_full_fraction_activates_a_mostly_active_part_whole():
+    plan = plan_milp(short_go_to_goal(), lazy=LazyOptions(min_instances=0, full_fraction=0.0))
     info = plan.info["lazy"]
     assert info["active_instances"] == info["instances"] == [41]
     assert info["rounds"] == 2
