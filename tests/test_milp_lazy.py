@@ -17,6 +17,7 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
+from planners.commands.plan import summary_table
 from planners.dynamics import LinearSystem
 from planners.errors import InfeasibleSpecError
 from planners.errors import SolverError
@@ -225,3 +226,10 @@ def test_random_always_conjuncts_keep_the_optimum(body, other, start, width, x0)
         return
     assert lazy.exact_rho == pytest.approx(full.exact_rho, abs=1e-6)
     assert abs(lazy.solver_rho - lazy.exact_rho) <= 1e-6
+
+
+def test_plan_summary_shows_the_lazy_rounds():
+    sc = short_go_to_goal()
+    lazy = summary_table(sc, plan_milp(sc, lazy=ALWAYS_ALL))
+    assert "lazy rows" in lazy and "of 41" in lazy
+    assert "lazy rows" not in summary_table(sc, plan_milp(sc, lazy=False))

@@ -184,8 +184,7 @@ def test_cli_plan_writes_a_figure(tmp_path, capsys):
     fig = tmp_path / "plan.png"
     assert main(["plan", "reach-avoid", "--out", str(fig)]) == 0
     out = capsys.readouterr().out
-    for label in ("status", "exact rho", "solver rho", "model", "lazy rows", "solve time",
-                  "build time"):
+    for label in ("status", "exact rho", "solver rho", "model", "solve time", "build time"):
         assert label in out
     assert fig.stat().st_size > 1000
 
