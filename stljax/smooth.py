@@ -59,6 +59,7 @@ from jax import lax
 
 from stljax import smooth_windows as sw
 from stljax.errors import SignalError
+from stljax.evaluation import _predicate_arrays
 from stljax.formula import Formula
 from stljax.formula import nnf
 from stljax.robustness import UNTIL_CONVENTIONS
@@ -234,15 +235,6 @@ def _soft_until_arrays(
 
 # ---------------------------------------------------------------------------------------------
 # Traceable core and jitted entry points
-
-
-def _predicate_arrays(predicates, n_channels: int, dtype) -> tuple[np.ndarray, np.ndarray]:
-    weights = np.zeros((n_channels, len(predicates)), dtype=dtype)
-    bounds = np.zeros((len(predicates),), dtype=dtype)
-    for p, pred in enumerate(predicates):
-        weights[list(pred.channels), p] = pred.coefficients
-        bounds[p] = pred.bound
-    return weights, bounds
 
 
 def _soft_evaluate(

@@ -407,17 +407,14 @@ def test_encoder_activation_columns_switch_instances():
 def test_warm_start_with_threads_in_a_fresh_process():
     """The warm start's completion solve must start HiGHS's scheduler with the requested
     thread count (it used to start it with the default, and the MIP then failed)."""
-    code = (
+    code = (  # the warm-started solve is the first HiGHS run of its process
         "import numpy as np\n"
         "from planners.milp import plan_milp\n"
         "from planners.scenario import load_scenario\n"
         "sc = load_scenario('reach-avoid')\n"
-        "plan = plan_milp(sc, threads=1)\n"
-        "again = plan_milp(sc, threads=1, warm_start=plan)\n"
+        "again = plan_milp(sc, threads=1, warm_start=np.zeros((10, 2)))\n"
         "print(again.status.name, again.info['warm_start_used'])\n"
     )
-    # the warm-started solve must be the first HiGHS run of its process
-    code = code.replace("plan = plan_milp(sc, threads=1)\n", "plan = np.zeros((10, 2))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
