@@ -264,14 +264,22 @@ def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
 def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
                      time_limit: float = 120.0) -> None:
     """`plan_milp` (max-rho, 1 thread) cold and warm-started from a gradient plan
-    (``--warm-vs-cold NAME ...``): best of ``repeat`` wall times, the warm start's completion
-    solve included."""
+    (``--warm-vs-cold NAME ...``, built-in names at their full horizons or the issue's sizes
+    such as ``narrow-passage@21``): best of ``repeat`` wall times, the warm start's completion
+    solve included; the gradient plan's own time (compiled, best of ``repeat``) is printed
+    beside them, so ``gradient + warm`` is the end-to-end time of a warm-started plan."""
     from planners.gradient import GradientOptions
     from planners.gradient import plan_gradient
 
     for name in names:
-        sc = load_scenario(name).with_options(objective="max-rho")
-        seed = plan_gradient(sc, options=GradientOptions(restarts=restarts))
+        sc = scenario(name, full=True).with_options(objective="max-rho")
+        options = GradientOptions(restarts=restarts, stop_when_certified=True)
+        seed = plan_gradient(sc, options=options)  # compiles
+        grad_times = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            seed = plan_gradient(sc, options=options)
+            grad_times.append(time.perf_counter() - start)
         best = {}
         for label, extra in (("cold", {}), ("warm", {"warm_start": seed})):
             times, plan = [], None
@@ -281,8 +289,10 @@ def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
                 times.append(time.perf_counter() - start)
             best[label] = (min(times), plan.objective)
         (cold, obj_c), (warm, obj_w) = best["cold"], best["warm"]
-        print(f"{name:18s} gradient rho {seed.exact_rho:8.4g}  cold {cold:6.2f} s  "
-              f"warm {warm:6.2f} s  speed-up {cold / warm:5.2f}x  optima {obj_c:.6g} / "
+        grad = min(grad_times)
+        print(f"{name:18s} gradient rho {seed.exact_rho:8.4g} in {grad:5.2f} s  "
+              f"cold {cold:6.2f} s  warm {warm:6.2f} s  speed-up {cold / warm:5.2f}x "
+              f"({cold / (grad + warm):5.2f}x with the gradient plan)  optima {obj_c:.6g} / "
               f"{obj_w:.6g}", flush=True)
 
 

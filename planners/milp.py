@@ -225,7 +225,8 @@ def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
         if solution.values is None:
             _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
                        threads=opts.threads, encoding="strong",
-                       verbose=encode_kwargs["verbose"])
+                       verbose=encode_kwargs["verbose"], elapsed=result.solve_time,
+                       rounds=result.rounds)
         if result.rounds < lazy_options.max_rounds:
             raise SolverError(
                 f"scenario {sc.name!r}: the time limit ({opts.time_limit:g} s) ran out after "
@@ -316,7 +317,10 @@ def exact_robustness(formula, signal: np.ndarray, times, *, truncate: bool = Fal
 
 
 def _raise_for(solution: MilpSolution, sc: Scenario, *, diagnose: bool, time_limit: float,
-               threads, encoding: str, verbose: bool) -> None:
+               threads, encoding: str, verbose: bool, elapsed: float | None = None,
+               rounds: int = 1) -> None:
+    """Raise the error for a solve without a plan; ``elapsed`` and ``rounds``: the seconds
+    and solves of lazy row generation (default: this one solve)."""
     status = solution.status
     name = sc.name
     if status is PlanStatus.INFEASIBLE:
@@ -344,9 +348,12 @@ def _raise_for(solution: MilpSolution, sc: Scenario, *, diagnose: bool, time_lim
                 else "no trajectory within the dynamics and bounds satisfies the specification")
         raise InfeasibleSpecError(f"scenario {name!r}: {what} (HiGHS: infeasible)", witness)
     if status.has_plan:
+        seconds = solution.solve_time if elapsed is None else elapsed
+        spent = f"{seconds:.1f} s" if rounds == 1 else (
+            f"{seconds:.1f} s in {rounds} rounds of lazy row generation")
         raise SolverError(
             f"scenario {name!r}: HiGHS stopped ({solution.model_status}) after "
-            f"{solution.solve_time:.1f} s without any feasible plan; raise the time limit "
+            f"{spent} without any feasible plan; raise the time limit "
             f"(now {time_limit:g} s) or give a warm start"
         )
     raise SolverError(f"scenario {name!r}: HiGHS failed: {solution.model_status} "

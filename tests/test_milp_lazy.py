@@ -176,6 +176,29 @@ def test_time_limit_without_a_plan_is_a_clear_error():
         plan_milp(short_go_to_goal(), time_limit=1e-9, lazy=ALWAYS_ALL)
 
 
+def test_time_limit_in_a_later_round_names_the_rounds(monkeypatch):
+    # round 1 plans, round 2 runs out of time without a plan: the error counts every round's
+    # seconds, not the last round's few
+    from planners.milp_model import MilpModel
+    from planners.milp_model import MilpSolution
+    from planners.plan import PlanStatus
+
+    real_solve = MilpModel.solve
+    calls = []
+
+    def solve(self, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            return dataclasses.replace(real_solve(self, **kwargs), solve_time=7.25)
+        return MilpSolution(status=PlanStatus.TIME_LIMIT, model_status="Time limit reached",
+                            values=None, objective=None, mip_gap=None, dual_bound=None,
+                            solve_time=0.0, node_count=0)
+
+    monkeypatch.setattr(MilpModel, "solve", solve)
+    with pytest.raises(SolverError, match=r"after 7\.2 s in 2 rounds of lazy row generation"):
+        plan_milp(short_go_to_goal(), lazy=ALWAYS_ALL, time_limit=30.0)
+
+
 @pytest.mark.parametrize("bad", [dict(dilation=-1), dict(max_rounds=0), dict(min_instances=1.5),
                                  dict(full_fraction=2.0), dict(dilation=True)])
 def test_options_are_validated(bad):
