@@ -126,8 +126,9 @@ def plan_milp(
     big_m: str | float | None = None, horizon: int | None = None,
     time_limit: float | None = None, threads: int | None = None,
     mip_rel_gap: float | None = None, mip_abs_gap: float | None = None,
-    input_weight: float | None = None, warm_start: Plan | np.ndarray | None = None,
-    encoding: str = "strong", reachability: bool = True, choice_cuts: bool = True,
+    input_weight: float | None = None,
+    warm_start: Plan | np.ndarray | str | None = None, encoding: str = "strong",
+    reachability: bool = True, choice_cuts: bool = True,
     region_hull: bool = False, symmetry_breaking: bool = False, polish: bool = True,
     diagnose: bool = True, lazy: bool | LazyOptions = True, verbose: bool = False,
 ) -> Plan:
@@ -145,7 +146,10 @@ def plan_milp(
         mip_rel_gap, mip_abs_gap: stopping gaps (defaults 1e-4/1e-6 for min-input, 1e-6/1e-7
             for max-rho so that the solver's rho matches the exact one to 1e-6).
         input_weight: lambda of the max-rho objective.
-        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution.
+        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution;
+            or ``"gradient"``: plan first with the gradient planner (`GRADIENT_WARM_START`,
+            stopped at its first plan that meets the spec; its seconds are in
+            ``info["warm_start"]``, not in ``solve_time``) and start from that plan.
         encoding: ``"strong"`` or ``"standard"`` (stlpy-style baseline).
         reachability: per-step reachable-state bounds for big-M.
         choice_cuts: value cuts on root-level eventually windows.
@@ -172,6 +176,9 @@ def plan_milp(
                                time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap)
     opts = sc.options
     rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
+    seed_info = None
+    if isinstance(warm_start, str):
+        warm_start, seed_info = _gradient_seed(sc, warm_start)
     inputs0 = None
     if warm_start is not None:
         inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
@@ -188,8 +195,8 @@ def plan_milp(
         base, parts = split_lazy(nnf(sc.formula), sc.horizon,
                                  min_instances=lazy_options.min_instances)
         if parts:
-            return _plan_lazy(sc, base, parts, lazy_options, encode_kwargs, solve_kwargs,
-                              diagnose=diagnose)
+            return _with_seed(_plan_lazy(sc, base, parts, lazy_options, encode_kwargs,
+                                         solve_kwargs, diagnose=diagnose), seed_info)
     start = time.perf_counter()
     model = build_model(sc, encoding=encoding, **encode_kwargs)
     build_time = time.perf_counter() - start
@@ -197,7 +204,35 @@ def plan_milp(
     if solution.values is None:
         _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
                    threads=opts.threads, encoding=encoding, verbose=verbose)
-    return plan_from_solution(model, sc, solution, build_time=build_time)
+    return _with_seed(plan_from_solution(model, sc, solution, build_time=build_time), seed_info)
+
+
+#: The gradient planner's options for ``plan_milp(warm_start="gradient")``: stop at the first
+#: plan that meets the spec (min-input: with rho_min), which is enough for an incumbent; a
+#: longer run gives better incumbents at more gradient time (measured on the issue's mid-size
+#: problems: `benchmarks/bench_milp.py --warm-vs-cold`).
+GRADIENT_WARM_START = {"stop_when_certified": True}
+
+
+def _gradient_seed(sc: Scenario, source: str) -> tuple[Plan, dict]:
+    """The gradient plan to warm-start ``sc`` from, and what it took (``info["warm_start"]``)."""
+    if source != "gradient":
+        raise ValueError(f"warm_start must be a Plan, inputs or 'gradient', got {source!r}")
+    from planners.gradient import GradientOptions
+    from planners.gradient import plan_gradient
+
+    start = time.perf_counter()
+    seed = plan_gradient(sc, options=GradientOptions(**GRADIENT_WARM_START))
+    seconds = time.perf_counter() - start
+    return seed, {"source": "gradient", "seconds": seconds, "exact_rho": float(seed.exact_rho),
+                  "status": seed.status.name,
+                  "compile_time": float(seed.info.get("compile_time", 0.0))}
+
+
+def _with_seed(plan: Plan, seed_info: dict | None) -> Plan:
+    if seed_info is None:
+        return plan
+    return dataclasses.replace(plan, info=dict(plan.info, warm_start=seed_info))
 
 
 def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,

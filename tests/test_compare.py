@@ -140,3 +140,36 @@ def test_cli_compare_usage_errors(capsys):
     assert main(["compare", "no-such-scenario"]) == 2
     assert "unknown scenario" in capsys.readouterr().err
     assert main(["compare", "reach-avoid", "--restarts", "0"]) == 2
+
+
+# -- plan_milp(warm_start="gradient") and planners plan --warm-start gradient -------------------
+
+
+def test_plan_milp_warm_started_from_the_gradient_planner(scenario):
+    from planners.milp import plan_milp
+
+    cold = plan_milp(scenario, threads=1)
+    warm = plan_milp(scenario, threads=1, warm_start="gradient")
+    seed = warm.info["warm_start"]
+    assert seed["source"] == "gradient" and seed["seconds"] > 0
+    assert seed["exact_rho"] >= 0  # stopped at its first plan that meets the spec
+    assert warm.info["warm_start_used"] is True
+    assert warm.status is PlanStatus.OPTIMAL
+    assert warm.objective == pytest.approx(cold.objective, abs=1e-6)
+    assert abs(warm.solver_rho - warm.exact_rho) <= 1e-6
+    assert "warm_start" not in cold.info
+
+
+def test_an_unknown_warm_start_source_is_an_error(scenario):
+    from planners.milp import plan_milp
+
+    with pytest.raises(ValueError, match="warm_start must be a Plan, inputs or 'gradient'"):
+        plan_milp(scenario, warm_start="milp")
+
+
+def test_cli_plan_warm_start(capsys):
+    assert main(["plan", "reach-avoid", "--warm-start", "gradient"]) == 0
+    out = capsys.readouterr().out
+    assert "warm start  gradient plan, exact rho" in out and out.rstrip().endswith("used")
+    assert main(["plan", "reach-avoid", "--warm-start", "mpc"]) == 2
+    assert "invalid choice" in capsys.readouterr().err

@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input-weight", type=float, help="lambda of the max-rho objective")
     parser.add_argument("--encoding", choices=("strong", "standard"), default="strong",
                         help="our encoding (default) or stlpy's standard one (baseline)")
+    parser.add_argument("--warm-start", choices=("gradient",),
+                        help="start HiGHS from a plan of the gradient planner (stopped at its "
+                             "first plan that meets the spec; JAX compiles it on first use)")
     parser.add_argument("--out", metavar="FIG", help="write the figure here (.png, .pdf, ...)")
     parser.add_argument("--verbose", action="store_true", help="show HiGHS's log")
 
@@ -63,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     try:
-        plan = plan_milp(scenario, encoding=args.encoding, verbose=args.verbose)
+        plan = plan_milp(scenario, encoding=args.encoding, verbose=args.verbose,
+                         warm_start=args.warm_start)
     except InfeasibleSpecError as exc:
         print(f"{prog}: infeasible: {exc}", file=sys.stderr)
         return 1
@@ -113,5 +117,12 @@ def summary_table(scenario, plan) -> str:
                                                          lazy["instances"], strict=True))
         rows.insert(8, ("lazy rows", f"{lazy['rounds']} rounds; always-instances encoded: "
                                      f"{active} (the rest checked exactly)"))
+    seed = plan.info.get("warm_start")
+    if seed:
+        used = plan.info.get("warm_start_used")
+        rows.append(("warm start", f"{seed['source']} plan, exact rho {seed['exact_rho']:.6g}, "
+                                   f"{seed['seconds']:.3f} s (compilation "
+                                   f"{seed['compile_time']:.3f} s); "
+                                   + ("used" if used else "not a feasible MILP point: unused")))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:{width}}  {v}" for k, v in rows)
