@@ -34,9 +34,9 @@ import pytest
 from planners import gradient_loop
 from planners.compare import compare_planners
 from planners.gradient import GradientOptions
-from planners.gradient import _problem
 from planners.gradient import plan_gradient
 from planners.gradient import signal_scale
+from planners.gradient_problem import build_problem
 from planners.milp import build_model
 from planners.scenario import builtin_scenarios
 from planners.scenario import load_scenario
@@ -105,7 +105,7 @@ def test_restarts_scaling(benchmark, restarts):
 def test_loop_vs_python(benchmark, driver):
     scenario = load_scenario("reach-avoid")
     options = GradientOptions(restarts=64, iterations=200, check_every=200)
-    problem = _problem(scenario, options, objective=None, rho_min=None, horizon=None,
+    problem = build_problem(scenario, options, objective=None, rho_min=None, horizon=None,
                        input_weight=None)
     if driver == "compiled":
         runner, _ = gradient_loop.compiled_runner(problem.cfg, problem.data)

@@ -119,10 +119,10 @@ def test_float64_and_clip_map(reach_avoid):
 
 
 def test_python_loop_baseline_matches_the_compiled_loop(reach_avoid):
-    from planners.gradient import _problem
+    from planners.gradient_problem import build_problem
 
     opts = GradientOptions(restarts=2, iterations=6, check_every=6)
-    problem = _problem(reach_avoid, opts, objective=None, rho_min=None, horizon=None,
+    problem = build_problem(reach_avoid, opts, objective=None, rho_min=None, horizon=None,
                        input_weight=None)
     runner, _ = gradient_loop.compiled_runner(problem.cfg, problem.data)
     compiled = np.asarray(runner.run(problem.data).final_inputs)
