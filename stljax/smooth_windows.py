@@ -58,6 +58,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from stljax.windows import pad_end
+
 Kind = Literal["min", "max"]
 ScanMethod = Literal["sequential", "tree"]
 BinaryOp = Callable[[jax.Array, jax.Array], jax.Array]
@@ -150,15 +152,6 @@ def _lse_reduce_jvp(kind, primals, tangents):
 
 # ---------------------------------------------------------------------------------------------
 # Generic O(T) scans and sliding windows of an associative operation
-
-
-def pad_end(x: jax.Array, length: int, value: float | jax.Array) -> jax.Array:
-    """``x`` cut or padded with ``value`` at the end of the last axis to ``length`` samples."""
-    n = x.shape[-1]
-    if n >= length:
-        return x[..., :length]
-    fill = jnp.full(x.shape[:-1] + (length - n,), value, x.dtype)
-    return jnp.concatenate([x, fill], axis=-1)
 
 
 def associative_cumulative(
