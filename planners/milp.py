@@ -257,6 +257,10 @@ def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
                         time_limit=opts.time_limit, options=lazy_options)
     solution = result.solution
     if not result.complete:
+        out_of_time = (result.rounds < lazy_options.max_rounds
+                       and solution.status is not PlanStatus.INFEASIBLE)
+        if out_of_time and solve_kwargs["warm_start"] is not None:
+            return _plan_from_warm_start(sc, result, parts, encode_kwargs, solve_kwargs)
         if solution.values is None:
             _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
                        threads=opts.threads, encoding="strong",
@@ -273,6 +277,43 @@ def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
     plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
     info = dict(plan.info, lazy=result.summary(parts))
     return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
+
+
+#: Seconds the full model gets in `_plan_from_warm_start` (after the time limit has run out):
+#: enough to complete the warm start into a solution and hand it back.
+WARM_START_FALLBACK_SECONDS = 1.0
+
+
+def _plan_from_warm_start(sc: Scenario, result, parts, encode_kwargs: dict,
+                          solve_kwargs: dict) -> Plan:
+    """Lazy rounds ran out of time with a warm start given: the full model (every instance),
+    started from the warm start, returns it -- or better -- as the time-limit incumbent.
+
+    A relaxed round's incumbent that misses a left-out instance is no plan of the full
+    problem, but the warm start may be; so the time limit still returns the best plan known,
+    with the full model's gap (``info["lazy"]["bound"]`` keeps the last round's dual bound in
+    the plan's objective sense, a valid bound of the full problem too: a lower bound of the
+    input cost, an upper bound of max-rho's objective). Overshoots the time limit by at most
+    `WARM_START_FALLBACK_SECONDS` plus the build.
+    """
+    start = time.perf_counter()
+    model = build_model(sc, **encode_kwargs)
+    build_time = time.perf_counter() - start
+    solution = model.solve(time_limit=WARM_START_FALLBACK_SECONDS, **solve_kwargs)
+    if solution.values is None:
+        raise SolverError(
+            f"scenario {sc.name!r}: the time limit ({sc.options.time_limit:g} s) ran out after "
+            f"{result.rounds} rounds of lazy row generation, before a plan met every instance "
+            "of the always-conjuncts, and the warm start does not meet the specification; "
+            "raise the time limit or pass lazy=False")
+    plan = plan_from_solution(model, sc, solution, build_time=result.build_time + build_time)
+    bound = result.solution.dual_bound  # HiGHS minimises: max-rho's bound is -(rho - ...)
+    if bound is not None and model.info.objective == "max-rho":
+        bound = -bound
+    lazy = dict(result.summary(parts), fallback="the warm start in the full model",
+                bound=bound)
+    return dataclasses.replace(plan, solve_time=float(result.solve_time + solution.solve_time),
+                               info=dict(plan.info, lazy=lazy))
 
 
 def plan_signal(model: MilpModel, scenario: Scenario, solution: MilpSolution):

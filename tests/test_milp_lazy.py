@@ -199,6 +199,37 @@ def test_time_limit_in_a_later_round_names_the_rounds(monkeypatch):
         plan_milp(short_go_to_goal(), lazy=ALWAYS_ALL, time_limit=30.0)
 
 
+def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
+    # the rounds ran out of time on a relaxed incumbent that misses left-out instances: with a
+    # warm start that meets the spec, the time limit still returns a plan of the full problem
+    import planners.milp as milp
+    from planners.milp_lazy import LazyResult
+    from planners.milp_lazy import solve_lazy
+
+    sc = short_go_to_goal()
+    reference = plan_milp(sc, lazy=False)
+
+    def first_round_only(build, solve, parts, signal_of, threshold_of, **kwargs):
+        done = solve_lazy(build, solve, parts, signal_of, threshold_of,
+                          **dict(kwargs, options=LazyOptions(max_rounds=1, min_instances=0,
+                                                             full_fraction=1.0)))
+        assert not done.complete  # round 1 (no obstacle rows) crosses the obstacle
+        return LazyResult(done.model, done.solution, 1, False, done.active, done.build_time,
+                          done.solve_time, done.history)
+
+    monkeypatch.setattr(milp, "solve_lazy", first_round_only)
+    plan = plan_milp(sc, lazy=ALWAYS_ALL, warm_start=reference, time_limit=30.0)
+    assert plan.status.has_plan
+    assert plan.info["lazy"]["fallback"] == "the warm start in the full model"
+    assert plan.info["lazy"]["bound"] <= reference.objective + 1e-6
+    assert plan.objective <= reference.objective + 1e-6
+    assert plan.exact_rho >= sc.options.rho_min - 1e-6
+    assert "out of time" in summary_table(sc, plan)
+    # without a warm start the same situation is a clear error
+    with pytest.raises(SolverError, match="ran out after 1 rounds of lazy row generation"):
+        plan_milp(sc, lazy=ALWAYS_ALL, time_limit=30.0)
+
+
 @pytest.mark.parametrize("bad", [dict(dilation=-1), dict(max_rounds=0), dict(min_instances=1.5),
                                  dict(full_fraction=2.0), dict(dilation=True)])
 def test_options_are_validated(bad):

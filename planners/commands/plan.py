@@ -115,8 +115,13 @@ def summary_table(scenario, plan) -> str:
     if lazy:
         active = ", ".join(f"{a} of {n}" for a, n in zip(lazy["active_instances"],
                                                          lazy["instances"], strict=True))
-        rows.insert(8, ("lazy rows", f"{lazy['rounds']} rounds; always-instances encoded: "
-                                     f"{active} (the rest checked exactly)"))
+        text = (f"{lazy['rounds']} rounds; always-instances encoded: {active} (the rest "
+                "checked exactly)")
+        if lazy.get("fallback"):
+            bound = "-" if lazy.get("bound") is None else f"{lazy['bound']:.6g}"
+            text = (f"{lazy['rounds']} rounds, then out of time: {lazy['fallback']} (last "
+                    f"round's bound {bound})")
+        rows.insert(8, ("lazy rows", text))
     seed = plan.info.get("warm_start")
     if seed:
         used = plan.info.get("warm_start_used")
