@@ -333,9 +333,8 @@ class _Evaluator:
         left_node, right_node = node.children
         a, b = node.start, node.end
         length = hi - lo + 1
-        last = min(self.last(left_node), self.last(right_node))
-        e_hi = last if b is None else min(hi + b, last)
-        if lo + a > e_hi:  # every window is empty (truncated semantics only)
+        e_hi = until_reach(node, lo, hi, min(self.last(left_node), self.last(right_node)))
+        if e_hi is None:
             return self.full(length, -jnp.inf)
         right = self.evaluate_stored(right_node, lo + a, e_hi, path + (1,))
         right = -right if negate else right
@@ -349,6 +348,14 @@ class _Evaluator:
             left = -left if negate else left
             left = windows.pad_end(left, e_hi - lo + 1, jnp.inf)
         return _until_arrays(left, right, a, b, length, self.strict)
+
+
+def until_reach(node: PlanNode, lo: int, hi: int, last: int) -> int | None:
+    """The last sample the windows ``[t + a, t + b]`` of an until/release ``node`` read for
+    the times ``lo..hi`` (cut at ``last``, where both operands are defined), or None when every
+    window is empty (truncated semantics only)."""
+    e_hi = last if node.end is None else min(hi + node.end, last)
+    return None if lo + node.start > e_hi else e_hi
 
 
 @functools.cache

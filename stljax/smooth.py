@@ -60,6 +60,7 @@ from jax import lax
 from stljax import smooth_windows as sw
 from stljax.errors import SignalError
 from stljax.evaluation import _predicate_arrays
+from stljax.evaluation import until_reach
 from stljax.formula import Formula
 from stljax.formula import nnf
 from stljax.robustness import UNTIL_CONVENTIONS
@@ -211,9 +212,8 @@ class _SoftEvaluator:
         left_node, right_node = node.children
         a, b = node.start, node.end
         length = hi - lo + 1
-        last = min(self.last(left_node), self.last(right_node))
-        e_hi = last if b is None else min(hi + b, last)
-        if lo + a > e_hi:  # every window is empty (truncated semantics only)
+        e_hi = until_reach(node, lo, hi, min(self.last(left_node), self.last(right_node)))
+        if e_hi is None:
             return self.full(length, sw.identity(outer, self.flat.dtype))
         left = self.evaluate(left_node, lo, e_hi)
         right = self.evaluate(right_node, lo + a, e_hi)
