@@ -188,6 +188,21 @@ class BuildInfo:
     extra: dict = field(default_factory=dict)
 
 
+def highs_lp(arrays: ModelArrays, cost: np.ndarray, col_lower: np.ndarray,
+             col_upper: np.ndarray) -> highspy.HighsLp:
+    """The continuous part of ``arrays`` as a HiGHS LP (rowwise matrix) with these columns."""
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = arrays.n_cols, arrays.n_rows
+    lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, col_lower, col_upper
+    lp.row_lower_, lp.row_upper_ = arrays.row_lower, arrays.row_upper
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = arrays.n_cols, arrays.n_rows
+    lp.a_matrix_.start_ = arrays.row_start.astype(np.int32)
+    lp.a_matrix_.index_ = arrays.row_index.astype(np.int32)
+    lp.a_matrix_.value_ = arrays.row_value
+    return lp
+
+
 class MilpModel:
     """A HiGHS model of an STL planning problem, kept for re-solves.
 
@@ -205,20 +220,7 @@ class MilpModel:
         self.verbose = verbose
         self.integer_cols = np.flatnonzero(arrays.col_integer).astype(np.int32)
         self.highs = new_highs(verbose)
-        lp = highspy.HighsLp()
-        lp.num_col_ = arrays.n_cols
-        lp.num_row_ = arrays.n_rows
-        lp.col_cost_ = arrays.col_cost
-        lp.col_lower_ = arrays.col_lower
-        lp.col_upper_ = arrays.col_upper
-        lp.row_lower_ = arrays.row_lower
-        lp.row_upper_ = arrays.row_upper
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
-        lp.a_matrix_.num_col_ = arrays.n_cols
-        lp.a_matrix_.num_row_ = arrays.n_rows
-        lp.a_matrix_.start_ = arrays.row_start.astype(np.int32)
-        lp.a_matrix_.index_ = arrays.row_index.astype(np.int32)
-        lp.a_matrix_.value_ = arrays.row_value
+        lp = highs_lp(arrays, arrays.col_cost, arrays.col_lower, arrays.col_upper)
         if self.integer_cols.size:
             integrality = np.zeros(arrays.n_cols, dtype=np.int32)
             integrality[self.integer_cols] = 1
@@ -271,10 +273,11 @@ class MilpModel:
                 f"fixed states must have shape {(k, self.layout.state_cols.shape[1])}, "
                 f"got {states.shape}"
             )
-        if self.info.reachability:
+        if self.info.reachability or self.info.extra.get("step_bounds"):
             raise ValueError(
-                "this model's big-M values were tightened with the states reachable from its "
-                "initial state; build it with reachability=False to change the fixed states"
+                "this model's big-M values were tightened with per-step state bounds that "
+                "depend on its initial state (reachable states or step_bounds); build it with "
+                "reachability=False and no step_bounds to change the fixed states"
             )
         cols = self.layout.state_cols[:k].ravel()
         flat = states.ravel()
@@ -372,16 +375,32 @@ class MilpModel:
         return out
 
     def _set_warm_start(self, inputs: np.ndarray, time_limit: float | None) -> bool:
-        """Give HiGHS a complete starting solution built from ``inputs``.
+        """Give HiGHS the starting solution `complete_warm_start` builds from ``inputs``.
+
+        Returns False when the trajectory does not meet the model's constraints (then nothing
+        is passed to HiGHS).
+        """
+        full = self.complete_warm_start(inputs, time_limit)
+        if full is None:
+            return False
+        idx = np.arange(full.size, dtype=np.int32)
+        self._check(self.highs.setSolution(idx.size, idx, full), "setSolution",
+                    allow_warning=True)
+        return True
+
+    def complete_warm_start(self, inputs: np.ndarray,
+                            time_limit: float | None = None) -> np.ndarray | None:
+        """All column values of the plan with these ``(N_u, m)`` inputs, or None.
 
         The states are rolled out from the fixed states; the binaries and auxiliaries are
         completed by solving the model with the trajectory fixed (the choices are then
-        independent, so presolve settles them at once). Returns False when the trajectory
-        does not meet the model's constraints (then nothing is passed to HiGHS).
+        independent, so presolve settles them at once; the abs-input columns come out as
+        ``|u|``). None when the trajectory does not meet the model's constraints.
         """
         lay = self.layout
         n_u = lay.input_cols.shape[0]
         m = lay.input_cols.shape[1]
+        inputs = np.asarray(inputs, float)
         if inputs.shape != (n_u, m):
             raise ValueError(f"warm start inputs must have shape {(n_u, m)}, got {inputs.shape}")
         k = lay.n_fixed
@@ -394,7 +413,7 @@ class MilpModel:
         vals = np.concatenate([states[k:].ravel(), inputs.ravel()])
         lo, hi = self.col_lower[cols], self.col_upper[cols]
         if np.any(vals < lo - 1e-7) or np.any(vals > hi + 1e-7):
-            return False
+            return None
         vals = np.clip(vals, lo, hi)
         h = self.highs
         h.changeColsBounds(cols.size, cols, vals, vals)
@@ -406,11 +425,7 @@ class MilpModel:
         finally:
             h.changeColsBounds(cols.size, cols, lo, hi)
         h.clearSolver()
-        if full is None:
-            return False
-        idx = np.arange(full.size, dtype=np.int32)
-        self._check(h.setSolution(idx.size, idx, full), "setSolution", allow_warning=True)
-        return True
+        return full
 
     def write_mps(self, path: str) -> None:
         """Write the model (with its current bounds) to an MPS file."""
@@ -441,6 +456,7 @@ def build_milp(
     region_hull: bool = False, symmetry_breaking: bool = False, verbose: bool = False,
     rho_bounds: tuple[float, float] | None = None,
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
+    step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MilpModel:
     """Assemble and pass to HiGHS the MILP of an STL planning problem.
 
@@ -469,6 +485,9 @@ def build_milp(
         requirements: further ``(formula in NNF, signal indices)`` pairs that must hold (with
             the margin, or at least rho) at those indices only, encoded with the same encoder
             (strong encoding): the row subsets of lazy row generation (`planners.milp_lazy`).
+        step_bounds: ``(lower, upper)``, each ``(N + 1, n)``: state bounds per step that every
+            plan of interest obeys (`planners.milp_tighten`), intersected with the box for
+            the state columns and the big-M values (the model is then specific to x0).
         verbose: HiGHS console output.
     """
     start = time.perf_counter()
@@ -496,6 +515,19 @@ def build_milp(
     upper = np.tile(x_hi, (N + 1, 1))
     lower[:k] = fixed_states
     upper[:k] = fixed_states
+    if step_bounds is not None:
+        step_bounds = tuple(np.asarray(v, float) for v in step_bounds)
+        if len(step_bounds) != 2 or any(v.shape != (N + 1, n) for v in step_bounds):
+            raise ValueError(f"step_bounds must be (lower, upper), each of shape {(N + 1, n)}")
+        if np.any(np.isnan(step_bounds[0])) or np.any(np.isnan(step_bounds[1])):
+            raise ValueError("step_bounds contain NaN")
+        lower = np.maximum(lower, step_bounds[0])
+        upper = np.minimum(upper, step_bounds[1])
+        lower[:k] = fixed_states
+        upper[:k] = fixed_states
+        if np.any(lower > upper):
+            t = int(np.argmax(np.any(lower > upper, axis=1)))
+            raise ValueError(f"step_bounds at step {t} do not meet the state box")
     xs = b.add_cols((N + 1) * n, lower.ravel(), upper.ravel(), kind="state").reshape(N + 1, n)
     # Inputs before the current state have no effect: pinned to 0 (or the nearest bound).
     in_lo, in_hi = np.tile(u_lo, (n_u, 1)), np.tile(u_hi, (n_u, 1))
@@ -536,6 +568,8 @@ def build_milp(
         s_lo[k - 1:], s_hi[k - 1:] = r_lo, r_hi
     else:
         s_lo, s_hi = lower, upper
+    if step_bounds is not None:
+        s_lo, s_hi = np.maximum(s_lo, lower), np.minimum(s_hi, upper)
     signal = SignalMap(C=C, D=D, state_cols=xs, input_cols=us, state_lower=s_lo,
                        state_upper=s_hi, input_lower=u_lo, input_upper=u_hi)
     times = np.asarray([0] if eval_times is None else eval_times, np.int64)
@@ -606,7 +640,8 @@ def build_milp(
                    state_lower=x_lo, state_upper=x_hi, input_lower=u_lo, input_upper=u_hi,
                    objective=objective, rho_min=rho_min, big_m=big_m,
                    reachability=reachability, eval_times=times, truncate=truncate,
-                   region_hull=region_hull, rho_bounds=(rho_lo, rho_hi))
+                   region_hull=region_hull, rho_bounds=(rho_lo, rho_hi),
+                   step_bounds=step_bounds)
         cut_info = _choice_cuts(b, encoder.choices, sub, abs_cols, rho_col)
         cut_info["time"] = time.perf_counter() - cut_start
     arrays = b.finish()
@@ -619,6 +654,7 @@ def build_milp(
                      rho_bounds=(rho_lo, rho_hi), encode_time=encode_time,
                      extra={"choice_cuts": cut_info} if cut_info else {})
     info.extra["constant_rho"] = constant
+    info.extra["step_bounds"] = step_bounds is not None
     if encoding == "strong" and encoder is not None and encoder.choices:
         info.extra["root_choice"] = encoder.choices[0].cols
     model = MilpModel(arrays, layout, info, verbose=verbose)
