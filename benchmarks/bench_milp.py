@@ -14,7 +14,9 @@ objective, gap, times and sizes, and the ratio of the standard encoding's solve 
 (``--issue``: the sizes quoted in issue 5, e.g. ``narrow-passage@21``, ``go-to-goal@200``).
 ``--formulations NAME`` compares the formulation measures (tight M, reachable bounds, value
 cuts, convex-hull rows, symmetry breaking, a gradient warm start, lazy rows) on one scenario;
-``--warm-vs-cold NAME ...`` times `plan_milp` cold and warm-started from a gradient plan.
+``--warm-vs-cold NAME ...`` times `plan_milp` cold and warm-started from a gradient plan;
+``--tighten NAME ...`` times min-input plans cold, and from a gradient plan or the cold
+optimum with and without objective-cutoff bound tightening.
 """
 
 from __future__ import annotations
@@ -134,6 +136,27 @@ def test_solve_lazy(benchmark, name):
         status=str(plan.status), objective=plan.objective, mip_gap=plan.mip_gap,
         n_binary=size.n_binary, n_rows=size.n_rows, lazy=plan.info.get("lazy"))
     assert plan.status.has_plan
+    _check_plan(plan)
+
+
+MIN_INPUT = tuple(n for n in SCENARIOS if scenario(n).options.objective == "min-input")
+
+
+@pytest.mark.parametrize("name", MIN_INPUT)
+def test_solve_tightened(benchmark, name):
+    """`plan_milp` warm-started from the cold optimum with objective-cutoff bound tightening
+    (`planners.milp_tighten`: the bounds' LPs, every round's build and solve included)."""
+    benchmark.group = f"solve {name}"
+    sc = scenario(name).with_options(threads=1)
+    cold = plan_milp(sc, time_limit=TIME_LIMIT, tighten=False, **_gaps(sc))
+    plan = benchmark.pedantic(
+        lambda: plan_milp(sc, time_limit=TIME_LIMIT, warm_start=cold, **_gaps(sc)),
+        rounds=1, iterations=1)
+    rounds = plan.info["tighten"]["rounds"]
+    benchmark.extra_info.update(status=str(plan.status), objective=plan.objective,
+                                rounds=len(rounds), n_binary=plan.model_size.n_binary,
+                                bounds_seconds=sum(r["bounds_seconds"] for r in rounds))
+    assert plan.objective <= cold.objective * (1 + 2e-4)
     _check_plan(plan)
 
 
@@ -296,6 +319,43 @@ def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
               f"{obj_w:.6g}", flush=True)
 
 
+def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None) -> None:
+    """`plan_milp` (min-input) cold (lazy rows where they apply), and warm-started with and
+    without objective-cutoff bound tightening, from the gradient planner's first plan and from
+    the cold optimum (a re-plan) (``--tighten NAME ...``): wall times, the gradient plan's
+    included (compiled beforehand; its compilation printed apart)."""
+    from planners.gradient import GradientOptions
+    from planners.gradient import plan_gradient
+    from planners.milp import GRADIENT_WARM_START
+
+    for name in names:
+        sc = scenario(name, full=True).with_options(threads=threads)
+        start = time.perf_counter()
+        plan_gradient(sc, options=GradientOptions(**GRADIENT_WARM_START))
+        print(f"{name}: gradient planner compiled and run once in "
+              f"{time.perf_counter() - start:.2f} s", flush=True)
+        cold = None
+        for label, extra in (("cold", {}),
+                             ("gradient + tightening", {"warm_start": "gradient"}),
+                             ("gradient, no tightening", {"warm_start": "gradient",
+                                                          "tighten": False}),
+                             ("re-plan + tightening", {"warm_start": "cold"}),
+                             ("re-plan, no tightening", {"warm_start": "cold",
+                                                         "tighten": False})):
+            if extra.get("warm_start") == "cold":
+                extra = dict(extra, warm_start=cold)
+            start = time.perf_counter()
+            plan = plan_milp(sc, time_limit=time_limit, **extra, **_gaps(sc))
+            seconds = time.perf_counter() - start
+            cold = plan if label == "cold" else cold
+            rounds = plan.info.get("tighten", {}).get("rounds", [])
+            detail = "; ".join(f"cutoff {r['cutoff']:.4g}: {r['binaries']} binaries, LPs "
+                               f"{r['bounds_seconds']:.2f} s, solve {r['solve_seconds']:.2f} s"
+                               for r in rounds)
+            print(f"  {label:24s} {seconds:7.2f} s  {plan.status}  {plan.objective:.6g}  "
+                  f"{detail}", flush=True)
+
+
 def main(argv: list[str]) -> int:
     full = "--full" in argv or FULL
     limit = TIME_LIMIT
@@ -311,6 +371,9 @@ def main(argv: list[str]) -> int:
             names.extend(ISSUE)
         elif arg == "--formulations":
             run_formulations(next(it), full=True, time_limit=limit)
+            return 0
+        elif arg == "--tighten":
+            run_tighten(list(it) or ["go-to-goal@40", "go-to-goal@200"], time_limit=limit)
             return 0
         elif arg == "--warm-vs-cold":
             run_warm_vs_cold(list(it) or list(SCENARIOS))

@@ -12,7 +12,9 @@ disjunctions, eventually, until and release; per-row tight big-M; value cuts on 
 eventually windows), and returns a `Plan` whose robustness is recomputed with the exact kernels
 of `stljax.robustness`. The model is built in one `highspy` ``passModel`` call
 (`planners.milp_model`); `build_model` returns it for callers that re-solve with changed
-bounds (the receding-horizon MPC).
+bounds (the receding-horizon MPC). Long always-conjuncts are generated lazily
+(`planners.milp_lazy`); a min-input warm start that meets the spec bounds the cost and, through
+it, the states of every step (`planners.milp_tighten`).
 
 Failures are explicit: a specification that cannot be met raises `InfeasibleSpecError` naming
 the sub-formula and window that attain the best achievable robustness (found by re-solving the
@@ -43,6 +45,7 @@ from planners.milp_lazy import split_lazy
 from planners.milp_model import MilpModel
 from planners.milp_model import MilpSolution
 from planners.milp_model import build_milp
+from planners.milp_tighten import solve_tightened
 from planners.plan import Plan
 from planners.plan import PlanStatus
 from planners.scenario import Scenario
@@ -65,6 +68,7 @@ def build_model(
     fixed_states: np.ndarray | None = None, eval_times: np.ndarray | None = None,
     truncate: bool = False, verbose: bool = False, formula_nnf: Formula | None = None,
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
+    step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MilpModel:
     """Build (and pass to HiGHS) the MILP of a scenario without solving it.
 
@@ -86,6 +90,7 @@ def build_model(
         formula_nnf: encode this NNF formula instead of the scenario's (a part of it: the
             base of lazy row generation, `planners.milp_lazy`).
         requirements: further ``(NNF formula, signal indices)`` pairs (see `build_milp`).
+        step_bounds: per-step state bounds (see `build_milp`; `planners.milp_tighten`).
     """
     sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
                                horizon=horizon, input_weight=input_weight)
@@ -113,7 +118,7 @@ def build_model(
             big_m=opts.big_m, reachability=reachability, encoding=encoding,
             eval_times=times, truncate=truncate, choice_cuts=choice_cuts,
             region_hull=region_hull, symmetry_breaking=symmetry_breaking, verbose=verbose,
-            requirements=requirements,
+            requirements=requirements, step_bounds=step_bounds,
         )
     except ValueError as exc:
         if isinstance(exc, InfeasibleSpecError):
@@ -130,7 +135,8 @@ def plan_milp(
     warm_start: Plan | np.ndarray | str | None = None, encoding: str = "strong",
     reachability: bool = True, choice_cuts: bool = True,
     region_hull: bool = False, symmetry_breaking: bool = False, polish: bool = True,
-    diagnose: bool = True, lazy: bool | LazyOptions = True, verbose: bool = False,
+    diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = True,
+    verbose: bool = False,
 ) -> Plan:
     """Plan open loop over the whole horizon with HiGHS (see the module docstring).
 
@@ -161,6 +167,10 @@ def plan_milp(
             and at least `LazyOptions.min_instances` (60) instances (`planners.milp_lazy`;
             strong encoding): the same optimum with far fewer binaries. True for the default
             `LazyOptions`, or options; False encodes every instance.
+        tighten: min-input with a warm start that meets the spec: use its cost as a cutoff to
+            tighten the state bounds of every step (`planners.milp_tighten`), solve the full
+            model (no lazy rows) from it, and tighten again when the incumbent improves; the
+            rounds are in ``info["tighten"]``. Without such a warm start it does nothing.
         verbose: HiGHS console output.
 
     Returns:
@@ -190,6 +200,10 @@ def plan_milp(
     encode_kwargs = dict(reachability=reachability, choice_cuts=choice_cuts,
                          region_hull=region_hull, symmetry_breaking=symmetry_breaking,
                          verbose=verbose)
+    if tighten and inputs0 is not None and opts.objective == "min-input" and encoding == "strong":
+        plan = _plan_tightened(sc, inputs0, encode_kwargs, solve_kwargs, diagnose=diagnose)
+        if plan is not None:
+            return _with_seed(plan, seed_info)
     if lazy is not False and encoding == "strong":
         lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
         base, parts = split_lazy(nnf(sc.formula), sc.horizon,
@@ -233,6 +247,33 @@ def _with_seed(plan: Plan, seed_info: dict | None) -> Plan:
     if seed_info is None:
         return plan
     return dataclasses.replace(plan, info=dict(plan.info, warm_start=seed_info))
+
+
+def _plan_tightened(sc: Scenario, inputs0: np.ndarray, encode_kwargs: dict, solve_kwargs: dict,
+                    *, diagnose: bool) -> Plan | None:
+    """`plan_milp` by objective-cutoff bound tightening from a warm start
+    (`planners.milp_tighten.solve_tightened`); None when the warm start misses the spec."""
+    opts = sc.options
+
+    def build(bounds):
+        step = None if bounds is None else (bounds.lower, bounds.upper)
+        return build_model(sc, step_bounds=step, **encode_kwargs)
+
+    def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
+        return model.solve(time_limit=seconds, **dict(solve_kwargs, warm_start=inputs))
+
+    result = solve_tightened(build, solve, inputs0, time_limit=opts.time_limit,
+                             threads=opts.threads or 2)
+    if result is None:
+        return None
+    solution = result.solution
+    if solution.values is None:  # only if HiGHS failed: the warm start is a plan
+        _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
+                   threads=opts.threads, encoding="strong", verbose=encode_kwargs["verbose"],
+                   elapsed=result.solve_time)
+    plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
+    info = dict(plan.info, tighten={"rounds": list(result.rounds)})
+    return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
 
 
 def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,

@@ -218,7 +218,7 @@ def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
                           done.solve_time, done.history)
 
     monkeypatch.setattr(milp, "solve_lazy", first_round_only)
-    plan = plan_milp(sc, lazy=ALWAYS_ALL, warm_start=reference, time_limit=30.0)
+    plan = plan_milp(sc, lazy=ALWAYS_ALL, warm_start=reference, time_limit=30.0, tighten=False)
     assert plan.status.has_plan
     assert plan.info["lazy"]["fallback"] == "the warm start in the full model"
     assert plan.info["lazy"]["bound"] <= reference.objective + 1e-6

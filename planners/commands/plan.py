@@ -122,6 +122,12 @@ def summary_table(scenario, plan) -> str:
             text = (f"{lazy['rounds']} rounds, then out of time: {lazy['fallback']} (last "
                     f"round's bound {bound})")
         rows.insert(8, ("lazy rows", text))
+    tighten = plan.info.get("tighten")
+    if tighten:
+        text = "; ".join(f"cost <= {r['cutoff']:.6g}: {r['binaries']} binaries "
+                         f"({r['bounds_seconds']:.2f} s of LPs, solve {r['solve_seconds']:.2f} s)"
+                         for r in tighten["rounds"])
+        rows.insert(8, ("bounds", text))
     seed = plan.info.get("warm_start")
     if seed:
         used = plan.info.get("warm_start_used")

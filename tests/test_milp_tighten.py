@@ -1,0 +1,177 @@
+"""Objective-cutoff bound tightening (`planners.milp_tighten`): valid bounds, the same optimum.
+
+The bounds must contain every plan that costs at most the cutoff (checked on the optimal plan
+of the untightened model), and a tightened solve must return the cold solve's optimum, with the
+solver's robustness equal to the exact one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import planners.milp_tighten as milp_tighten
+from planners.commands.plan import summary_table
+from planners.milp import build_model
+from planners.milp import plan_milp
+from planners.milp_tighten import solve_tightened
+from planners.milp_tighten import tighten_state_bounds
+from planners.plan import PlanStatus
+from planners.scenario import load_scenario
+
+# The paper's Go-To-Goal with a goal window of [3, 4] s (T = 40): a few seconds in all.
+GO_TO_GOAL_40 = "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)"
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    sc = dataclasses.replace(load_scenario("go-to-goal"), spec=GO_TO_GOAL_40)
+    return sc.with_options(threads=1)
+
+
+@pytest.fixture(scope="module")
+def cold(scenario):
+    return plan_milp(scenario, tighten=False)
+
+
+def test_bounds_contain_every_plan_within_the_cutoff(scenario, cold):
+    model = build_model(scenario)
+    bounds = tighten_state_bounds(model, cold.objective * 1.05, threads=1)
+    assert not bounds.infeasible
+    assert bounds.lower.shape == bounds.upper.shape == model.layout.state_cols.shape
+    assert np.all(bounds.lower <= cold.states + 1e-9)
+    assert np.all(cold.states <= bounds.upper + 1e-9)
+    np.testing.assert_array_equal(bounds.lower[0], scenario.x0)
+    np.testing.assert_array_equal(bounds.upper[0], scenario.x0)
+    # an input budget bounds the speed: |v| <= |v0| + dt * budget, far inside the box [-1, 1]
+    speed = np.maximum(np.abs(bounds.lower[:, 2:]), np.abs(bounds.upper[:, 2:]))
+    assert np.all(speed <= scenario.dt * cold.objective * 1.05 + 1e-6)
+    assert bounds.lps == 1 + 2 * 4 * (model.layout.state_cols.shape[0] - 1)
+    # a larger cutoff gives looser bounds; two workers give the same bounds as one
+    loose = tighten_state_bounds(model, cold.objective * 2.0, threads=2)
+    assert np.all(loose.lower <= bounds.lower + 1e-9) and np.all(bounds.upper <= loose.upper + 1e-9)
+    again = tighten_state_bounds(model, cold.objective * 1.05, threads=2)
+    np.testing.assert_allclose(again.lower, bounds.lower, atol=1e-7)
+    np.testing.assert_allclose(again.upper, bounds.upper, atol=1e-7)
+
+
+def test_a_cutoff_below_the_relaxation_is_reported_infeasible(scenario):
+    model = build_model(scenario)
+    bounds = tighten_state_bounds(model, -1.0, threads=1)  # sum |u| cannot be negative
+    assert bounds.infeasible
+    np.testing.assert_array_equal(bounds.lower, model.col_lower[model.layout.state_cols])
+
+
+def test_tightened_bounds_drop_binaries_and_keep_the_optimum(scenario, cold):
+    model = build_model(scenario)
+    bounds = tighten_state_bounds(model, cold.objective * 1.05, threads=1)
+    tight = build_model(scenario, step_bounds=(bounds.lower, bounds.upper))
+    assert tight.size.n_binary < model.size.n_binary
+    solution = tight.solve(threads=1)
+    assert solution.status is PlanStatus.OPTIMAL
+    assert solution.objective == pytest.approx(cold.objective, rel=2e-4)
+    with pytest.raises(ValueError, match="per-step state bounds that depend on its initial"):
+        tight.set_fixed_states(scenario.x0[None, :])
+
+
+def test_plan_milp_tightens_from_a_warm_start(scenario, cold):
+    plan = plan_milp(scenario, warm_start=cold)
+    rounds = plan.info["tighten"]["rounds"]
+    assert rounds and rounds[0]["cutoff"] >= cold.objective
+    assert rounds[-1]["binaries"] == plan.model_size.n_binary
+    assert plan.status is PlanStatus.OPTIMAL
+    assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
+    assert plan.exact_rho >= scenario.options.rho_min - 1e-6
+    assert "tighten" not in cold.info
+    assert "tighten" not in plan_milp(scenario, warm_start=cold, tighten=False).info
+    row = next(line for line in summary_table(scenario, plan).splitlines()
+               if line.startswith("bounds"))
+    assert f"cost <= {rounds[0]['cutoff']:.6g}: {rounds[0]['binaries']} binaries" in row
+
+
+@pytest.fixture(scope="module")
+def costlier(scenario):
+    """A plan that meets the spec with a larger margin: feasible here, and costlier."""
+    return plan_milp(scenario.with_options(rho_min=0.23), tighten=False)
+
+
+def _solves(model_solutions):
+    """A `solve_tightened` solve that relabels its first solutions as TIME_LIMIT ones."""
+    calls = []
+
+    def solve(model, seconds, inputs):
+        solution = model.solve(threads=1, warm_start=inputs)
+        if len(calls) < model_solutions:
+            solution = dataclasses.replace(solution, status=PlanStatus.TIME_LIMIT)
+        calls.append(seconds)
+        return solution
+    return solve, calls
+
+
+def test_a_better_incumbent_starts_a_new_round(scenario, cold, costlier):
+    assert costlier.objective > cold.objective * 1.05
+    solve, calls = _solves(1)
+    result = solve_tightened(lambda b: build_model(scenario, step_bounds=None if b is None else
+                                                   (b.lower, b.upper)),
+                             solve, costlier.inputs, time_limit=None, threads=1)
+    assert len(result.rounds) == 2 and len(calls) == 2
+    assert calls == [milp_tighten.ROUND_SECONDS] * 2  # not the last round: a slice again
+    first, second = result.rounds
+    assert first["cutoff"] == pytest.approx(costlier.objective, rel=1e-5)
+    assert second["cutoff"] == pytest.approx(cold.objective, rel=2e-4)
+    assert second["binaries"] <= first["binaries"]
+    assert result.solution.objective == pytest.approx(cold.objective, rel=2e-4)
+
+
+def test_no_better_incumbent_solves_on_with_the_same_bounds(scenario, cold):
+    solve, calls = _solves(1)
+    result = solve_tightened(lambda b: build_model(scenario, step_bounds=None if b is None else
+                                                   (b.lower, b.upper)),
+                             solve, cold.inputs, time_limit=60.0, threads=1)
+    assert len(result.rounds) == 1 and len(calls) == 2  # the optimum cannot improve
+    assert calls[0] == milp_tighten.ROUND_SECONDS and 0 < calls[1] < 60.0
+    assert result.rounds[0]["status"] == "OPTIMAL"
+
+
+def test_solve_tightened_needs_a_warm_start_that_meets_the_spec(scenario, cold):
+    solve, calls = _solves(0)
+    result = solve_tightened(lambda b: build_model(scenario), solve,
+                             np.zeros_like(cold.inputs), time_limit=None)
+    assert result is None and not calls
+
+
+def test_a_warm_start_that_misses_the_spec_is_not_a_cutoff(scenario, cold):
+    # zero inputs stay at x0, outside the goal: no cutoff, the usual solve
+    plan = plan_milp(scenario, warm_start=np.zeros_like(cold.inputs))
+    assert "tighten" not in plan.info
+    assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
+
+
+def test_max_rho_is_not_tightened(scenario, cold):
+    sc = scenario.with_options(objective="max-rho")
+    plan = plan_milp(sc, warm_start=cold)
+    assert "tighten" not in plan.info
+
+
+@pytest.mark.parametrize("bad, message", [
+    (lambda lo, hi: (lo[:-1], hi), "step_bounds must be"),
+    (lambda lo, hi: (lo * np.nan, hi), "contain NaN"),
+    (lambda lo, hi: (lo + 5.0, hi + 5.0), "do not meet the state box"),
+])
+def test_step_bounds_are_validated(scenario, bad, message):
+    model = build_model(scenario)
+    lo, hi = model.col_lower[model.layout.state_cols], model.col_upper[model.layout.state_cols]
+    with pytest.raises(ValueError, match=message):
+        build_model(scenario, step_bounds=bad(lo.copy(), hi.copy()))
+
+
+def test_complete_warm_start(scenario, cold):
+    model = build_model(scenario)
+    full = model.complete_warm_start(cold.inputs)
+    assert full is not None
+    assert float(model.arrays.col_cost @ full) == pytest.approx(cold.objective, rel=1e-6)
+    assert model.complete_warm_start(np.zeros_like(cold.inputs)) is None
+    with pytest.raises(ValueError, match="warm start inputs must have shape"):
+        model.complete_warm_start(np.zeros((3, 2)))
