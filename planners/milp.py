@@ -170,7 +170,8 @@ def plan_milp(
         tighten: min-input with a warm start that meets the spec: use its cost as a cutoff to
             tighten the state bounds of every step (`planners.milp_tighten`), solve the full
             model (no lazy rows) from it, and tighten again when the incumbent improves; the
-            rounds are in ``info["tighten"]``. Without such a warm start it does nothing.
+            rounds are in ``info["tighten"]``, their LPs count in ``solve_time``. Without
+            such a warm start it does nothing.
         verbose: HiGHS console output.
 
     Returns:
