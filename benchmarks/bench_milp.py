@@ -148,9 +148,10 @@ def test_solve_tightened(benchmark, name):
     (`planners.milp_tighten`: the bounds' LPs, every round's build and solve included)."""
     benchmark.group = f"solve {name}"
     sc = scenario(name).with_options(threads=1)
-    cold = plan_milp(sc, time_limit=TIME_LIMIT, tighten=False, **_gaps(sc))
+    cold = plan_milp(sc, time_limit=TIME_LIMIT, **_gaps(sc))
     plan = benchmark.pedantic(
-        lambda: plan_milp(sc, time_limit=TIME_LIMIT, warm_start=cold, **_gaps(sc)),
+        lambda: plan_milp(sc, time_limit=TIME_LIMIT, warm_start=cold, tighten=True,
+                          **_gaps(sc)),
         rounds=1, iterations=1)
     rounds = plan.info["tighten"]["rounds"]
     benchmark.extra_info.update(status=str(plan.status), objective=plan.objective,
@@ -336,12 +337,11 @@ def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None)
               f"{time.perf_counter() - start:.2f} s", flush=True)
         cold = None
         for label, extra in (("cold", {}),
-                             ("gradient + tightening", {"warm_start": "gradient"}),
-                             ("gradient, no tightening", {"warm_start": "gradient",
-                                                          "tighten": False}),
-                             ("re-plan + tightening", {"warm_start": "cold"}),
-                             ("re-plan, no tightening", {"warm_start": "cold",
-                                                         "tighten": False})):
+                             ("gradient + tightening", {"warm_start": "gradient",
+                                                        "tighten": True}),
+                             ("gradient, no tightening", {"warm_start": "gradient"}),
+                             ("re-plan + tightening", {"warm_start": "cold", "tighten": True}),
+                             ("re-plan, no tightening", {"warm_start": "cold"})):
             if extra.get("warm_start") == "cold":
                 extra = dict(extra, warm_start=cold)
             start = time.perf_counter()

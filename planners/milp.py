@@ -135,7 +135,7 @@ def plan_milp(
     warm_start: Plan | np.ndarray | str | None = None, encoding: str = "strong",
     reachability: bool = True, choice_cuts: bool = True,
     region_hull: bool = False, symmetry_breaking: bool = False, polish: bool = True,
-    diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = True,
+    diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = False,
     verbose: bool = False,
 ) -> Plan:
     """Plan open loop over the whole horizon with HiGHS (see the module docstring).
@@ -154,8 +154,10 @@ def plan_milp(
         input_weight: lambda of the max-rho objective.
         warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution;
             or ``"gradient"``: plan first with the gradient planner (`GRADIENT_WARM_START`,
-            stopped at its first plan that meets the spec; its seconds are in
-            ``info["warm_start"]``, not in ``solve_time``) and start from that plan.
+            stopped at its first plan that meets the spec) and start from that plan; or
+            ``"mpc"``: run the receding-horizon MPC closed loop over the horizon and start
+            from its inputs (zero after it stops). The seed's seconds are in
+            ``info["warm_start"]``, not in ``solve_time``.
         encoding: ``"strong"`` or ``"standard"`` (stlpy-style baseline).
         reachability: per-step reachable-state bounds for big-M.
         choice_cuts: value cuts on root-level eventually windows.
@@ -171,7 +173,11 @@ def plan_milp(
             tighten the state bounds of every step (`planners.milp_tighten`), solve the full
             model (no lazy rows) from it, and tighten again when the incumbent improves; the
             rounds are in ``info["tighten"]``, their LPs count in ``solve_time``. Without
-            such a warm start it does nothing.
+            such a warm start it does nothing. Off by default: it pays off on long horizons
+            (Go-To-Goal T = 200: 30 s instead of 40-46 s) and from a nearly optimal warm start
+            (a re-plan), but from a poor one on mid sizes the full model's rounds can take
+            longer than the lazy rows (T = 80 from an MPC plan at 3.7x the optimal cost: 17 s
+            instead of 5 s).
         verbose: HiGHS console output.
 
     Returns:
@@ -189,7 +195,7 @@ def plan_milp(
     rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
     seed_info = None
     if isinstance(warm_start, str):
-        warm_start, seed_info = _gradient_seed(sc, warm_start)
+        warm_start, seed_info = _seed(sc, warm_start)
     inputs0 = None
     if warm_start is not None:
         inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
@@ -229,19 +235,43 @@ def plan_milp(
 GRADIENT_WARM_START = {"stop_when_certified": True}
 
 
-def _gradient_seed(sc: Scenario, source: str) -> tuple[Plan, dict]:
-    """The gradient plan to warm-start ``sc`` from, and what it took (``info["warm_start"]``)."""
-    if source != "gradient":
-        raise ValueError(f"warm_start must be a Plan, inputs or 'gradient', got {source!r}")
+#: Sources of ``plan_milp(warm_start=...)`` by name.
+WARM_START_SOURCES = ("gradient", "mpc")
+
+
+def _seed(sc: Scenario, source: str) -> tuple[Plan | np.ndarray, dict]:
+    """The plan (or inputs) to warm-start ``sc`` from, and what it took
+    (``info["warm_start"]``)."""
+    if source not in WARM_START_SOURCES:
+        raise ValueError(f"warm_start must be a Plan, inputs or one of {WARM_START_SOURCES}, "
+                         f"got {source!r}")
+    start = time.perf_counter()
+    if source == "mpc":
+        return _mpc_seed(sc, start)
     from planners.gradient import GradientOptions
     from planners.gradient import plan_gradient
 
-    start = time.perf_counter()
     seed = plan_gradient(sc, options=GradientOptions(**GRADIENT_WARM_START))
     seconds = time.perf_counter() - start
     return seed, {"source": "gradient", "seconds": seconds, "exact_rho": float(seed.exact_rho),
                   "status": seed.status.name,
                   "compile_time": float(seed.info.get("compile_time", 0.0))}
+
+
+def _mpc_seed(sc: Scenario, start: float) -> tuple[np.ndarray, dict]:
+    """The receding-horizon MPC's closed-loop inputs over the horizon (`planners.mpc.run_mpc`,
+    linear plant, run for the horizon's length at most; zero inputs after it stops), and its
+    robustness on the executed trajectory (truncated semantics)."""
+    from planners.mpc import run_mpc
+
+    run = run_mpc(sc, max_time=sc.horizon * sc.dt, threads=sc.options.threads)
+    n_u = sc.horizon + 1 if np.any(sc.system.D != 0.0) else sc.horizon
+    inputs = np.zeros((n_u, sc.system.n_inputs))
+    k = min(run.inputs.shape[0], n_u)
+    inputs[:k] = run.inputs[:k]
+    seconds = time.perf_counter() - start
+    return inputs, {"source": "mpc", "seconds": seconds, "exact_rho": float(run.spec_rho),
+                    "status": run.status.name, "compile_time": 0.0}
 
 
 def _with_seed(plan: Plan, seed_info: dict | None) -> Plan:

@@ -163,7 +163,8 @@ def test_plan_milp_warm_started_from_the_gradient_planner(scenario):
 def test_an_unknown_warm_start_source_is_an_error(scenario):
     from planners.milp import plan_milp
 
-    with pytest.raises(ValueError, match="warm_start must be a Plan, inputs or 'gradient'"):
+    with pytest.raises(ValueError,
+                       match=r"warm_start must be a Plan, inputs or one of \('gradient', 'mpc'\)"):
         plan_milp(scenario, warm_start="milp")
 
 
@@ -171,5 +172,5 @@ def test_cli_plan_warm_start(capsys):
     assert main(["plan", "reach-avoid", "--warm-start", "gradient"]) == 0
     out = capsys.readouterr().out
     assert "warm start  gradient plan, exact rho" in out and out.rstrip().endswith("used")
-    assert main(["plan", "reach-avoid", "--warm-start", "mpc"]) == 2
+    assert main(["plan", "reach-avoid", "--warm-start", "milp"]) == 2
     assert "invalid choice" in capsys.readouterr().err

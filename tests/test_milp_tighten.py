@@ -77,7 +77,7 @@ def test_tightened_bounds_drop_binaries_and_keep_the_optimum(scenario, cold):
 
 
 def test_plan_milp_tightens_from_a_warm_start(scenario, cold):
-    plan = plan_milp(scenario, warm_start=cold)
+    plan = plan_milp(scenario, warm_start=cold, tighten=True)
     rounds = plan.info["tighten"]["rounds"]
     assert rounds and rounds[0]["cutoff"] >= cold.objective
     assert rounds[-1]["binaries"] == plan.model_size.n_binary
@@ -85,7 +85,7 @@ def test_plan_milp_tightens_from_a_warm_start(scenario, cold):
     assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
     assert plan.exact_rho >= scenario.options.rho_min - 1e-6
     assert "tighten" not in cold.info
-    assert "tighten" not in plan_milp(scenario, warm_start=cold, tighten=False).info
+    assert "tighten" not in plan_milp(scenario, warm_start=cold).info  # off by default
     row = next(line for line in summary_table(scenario, plan).splitlines()
                if line.startswith("bounds"))
     assert f"cost <= {rounds[0]['cutoff']:.6g}: {rounds[0]['binaries']} binaries" in row
@@ -144,14 +144,14 @@ def test_solve_tightened_needs_a_warm_start_that_meets_the_spec(scenario, cold):
 
 def test_a_warm_start_that_misses_the_spec_is_not_a_cutoff(scenario, cold):
     # zero inputs stay at x0, outside the goal: no cutoff, the usual solve
-    plan = plan_milp(scenario, warm_start=np.zeros_like(cold.inputs))
+    plan = plan_milp(scenario, warm_start=np.zeros_like(cold.inputs), tighten=True)
     assert "tighten" not in plan.info
     assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
 
 
 def test_max_rho_is_not_tightened(scenario, cold):
     sc = scenario.with_options(objective="max-rho")
-    plan = plan_milp(sc, warm_start=cold)
+    plan = plan_milp(sc, warm_start=cold, tighten=True)
     assert "tighten" not in plan.info
 
 
@@ -175,3 +175,45 @@ def test_complete_warm_start(scenario, cold):
     assert model.complete_warm_start(np.zeros_like(cold.inputs)) is None
     with pytest.raises(ValueError, match="warm start inputs must have shape"):
         model.complete_warm_start(np.zeros((3, 2)))
+
+
+def test_the_mpc_seed_is_its_closed_loop_inputs():
+    from planners.milp import _seed
+
+    sc = dataclasses.replace(load_scenario("go-to-goal"),
+                             spec="alw(not(X(1:2,t) in obstacle)) and ev_[6,8](X(1:2,t) in goal)")
+    inputs, seed = _seed(sc, "mpc")
+    assert inputs.shape == (sc.horizon, 2)
+    assert seed["source"] == "mpc" and seed["compile_time"] == 0.0
+    assert seed["exact_rho"] >= sc.options.rho_min - 1e-9  # the MPC met the spec
+    assert build_model(sc).complete_warm_start(inputs) is not None  # a cutoff for `tighten`
+
+
+def test_an_mpc_run_shorter_than_the_horizon_is_padded_with_zeros(scenario, monkeypatch):
+    import planners.mpc
+    from planners.milp import _seed
+
+    class ShortRun:
+        inputs = np.full((7, 2), 0.1)
+        spec_rho = 0.3
+        status = PlanStatus.OPTIMAL  # any member with a name
+
+    monkeypatch.setattr(planners.mpc, "run_mpc", lambda sc, **kwargs: ShortRun())
+    inputs, seed = _seed(scenario, "mpc")
+    assert inputs.shape == (scenario.horizon, 2)
+    np.testing.assert_array_equal(inputs[:7], 0.1)
+    np.testing.assert_array_equal(inputs[7:], 0.0)
+    assert seed["exact_rho"] == 0.3 and seed["status"] == "OPTIMAL"
+
+
+def test_an_mpc_seed_that_misses_the_spec_is_reported_unused(scenario, cold):
+    # a goal window of [3, 4] s is too short for the MPC from x0: no cutoff, the cold optimum
+    plan = plan_milp(scenario, warm_start="mpc", tighten=True)
+    seed = plan.info["warm_start"]
+    assert seed["source"] == "mpc" and seed["exact_rho"] < scenario.options.rho_min
+    assert "tighten" not in plan.info and plan.info["warm_start_used"] is False
+    assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
+    row = next(line for line in summary_table(scenario, plan).splitlines()
+               if line.startswith("warm start"))
+    assert "mpc plan, exact rho" in row and "compilation" not in row
+    assert row.endswith("not a feasible MILP point: unused")

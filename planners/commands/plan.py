@@ -39,9 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input-weight", type=float, help="lambda of the max-rho objective")
     parser.add_argument("--encoding", choices=("strong", "standard"), default="strong",
                         help="our encoding (default) or stlpy's standard one (baseline)")
-    parser.add_argument("--warm-start", choices=("gradient",),
+    parser.add_argument("--warm-start", choices=("gradient", "mpc"),
                         help="start HiGHS from a plan of the gradient planner (stopped at its "
-                             "first plan that meets the spec; JAX compiles it on first use)")
+                             "first plan that meets the spec; JAX compiles it on first use) or "
+                             "of the closed-loop MPC")
+    parser.add_argument("--tighten", action="store_true",
+                        help="min-input with a warm start: tighten every step's state bounds "
+                             "with its cost as a cutoff, then solve the full model")
     parser.add_argument("--out", metavar="FIG", help="write the figure here (.png, .pdf, ...)")
     parser.add_argument("--verbose", action="store_true", help="show HiGHS's log")
 
@@ -67,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         plan = plan_milp(scenario, encoding=args.encoding, verbose=args.verbose,
-                         warm_start=args.warm_start)
+                         warm_start=args.warm_start, tighten=args.tighten)
     except InfeasibleSpecError as exc:
         print(f"{prog}: infeasible: {exc}", file=sys.stderr)
         return 1
@@ -131,9 +135,10 @@ def summary_table(scenario, plan) -> str:
     seed = plan.info.get("warm_start")
     if seed:
         used = plan.info.get("warm_start_used")
+        compiled = (f" (compilation {seed['compile_time']:.3f} s)" if seed["compile_time"]
+                    else "")
         rows.append(("warm start", f"{seed['source']} plan, exact rho {seed['exact_rho']:.6g}, "
-                                   f"{seed['seconds']:.3f} s (compilation "
-                                   f"{seed['compile_time']:.3f} s); "
+                                   f"{seed['seconds']:.3f} s{compiled}; "
                                    + ("used" if used else "not a feasible MILP point: unused")))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:{width}}  {v}" for k, v in rows)
