@@ -342,7 +342,9 @@ def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
             raise SolverError(
                 f"scenario {sc.name!r}: the time limit ({opts.time_limit:g} s) ran out after "
                 f"{result.rounds} rounds of lazy row generation, before a plan met every "
-                "instance of the always-conjuncts; raise the time limit or pass lazy=False")
+                "instance of the always-conjuncts; raise the time limit, give a warm start "
+                "(warm_start='mpc' or 'gradient', --warm-start on the command line) or pass "
+                "lazy=False")
         return plan_milp(sc, lazy=False, diagnose=diagnose, polish=solve_kwargs["polish"],
                          warm_start=solve_kwargs["warm_start"],
                          mip_abs_gap=solve_kwargs["mip_abs_gap"], **encode_kwargs)
@@ -502,7 +504,8 @@ def _raise_for(solution: MilpSolution, sc: Scenario, *, diagnose: bool, time_lim
         raise SolverError(
             f"scenario {name!r}: HiGHS stopped ({solution.model_status}) after "
             f"{spent} without any feasible plan; raise the time limit "
-            f"(now {time_limit:g} s) or give a warm start"
+            f"(now {time_limit:g} s) or give a warm start (warm_start='mpc' or 'gradient', "
+            "--warm-start on the command line)"
         )
     raise SolverError(f"scenario {name!r}: HiGHS failed: {solution.model_status} "
                       f"({status.message})")

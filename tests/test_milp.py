@@ -265,7 +265,7 @@ def test_every_highs_status_is_mapped():
 
 def test_time_limit_without_incumbent_is_a_clear_error():
     sc = load_scenario("go-to-goal")
-    with pytest.raises(SolverError, match="without any feasible plan"):
+    with pytest.raises(SolverError, match="without any feasible plan.*warm_start=.mpc. or"):
         plan_milp(sc, time_limit=1e-4, choice_cuts=False)
 
 

@@ -226,7 +226,8 @@ def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
     assert plan.exact_rho >= sc.options.rho_min - 1e-6
     assert "out of time" in summary_table(sc, plan)
     # without a warm start the same situation is a clear error
-    with pytest.raises(SolverError, match="ran out after 1 rounds of lazy row generation"):
+    with pytest.raises(SolverError,
+                       match="ran out after 1 rounds of lazy row generation.*give a warm start"):
         plan_milp(sc, lazy=ALWAYS_ALL, time_limit=30.0)
 
 
