@@ -161,6 +161,11 @@ class LinearSystem:
     def n_outputs(self) -> int:
         return self.C.shape[0]
 
+    def input_steps(self, horizon: int) -> int:
+        """Inputs of a plan over ``horizon`` steps: ``horizon``, one more when the signal reads
+        the input (``D != 0``: ``y_N = C x_N + D u_N``)."""
+        return horizon + 1 if np.any(self.D != 0.0) else horizon
+
     def step(self, x: ArrayLike, u: ArrayLike) -> np.ndarray:
         """One sample: ``x (..., n)``, ``u (..., m)`` → ``A x + B u`` of shape ``(..., n)``."""
         x, u = _check_state_input(self, x, u, time_axis=False)

@@ -105,7 +105,7 @@ def build_problem(scenario: Scenario, options: GradientOptions, *, objective: st
         x0 = sc.x0
         u_lo, u_hi = sc.input_lower, sc.input_upper
         q_lo, q_hi = sc.state_lower, sc.state_upper
-        T_u = N + 1 if np.any(sc.system.D != 0.0) else N
+        T_u = sc.system.input_steps(N)
         if sc.system.n_outputs < 1:
             raise ValueError(f"scenario {sc.name!r}: the system has no outputs")
     else:

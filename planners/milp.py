@@ -265,7 +265,7 @@ def _mpc_seed(sc: Scenario, start: float) -> tuple[np.ndarray, dict]:
     from planners.mpc import run_mpc
 
     run = run_mpc(sc, max_time=sc.horizon * sc.dt, threads=sc.options.threads)
-    n_u = sc.horizon + 1 if np.any(sc.system.D != 0.0) else sc.horizon
+    n_u = sc.system.input_steps(sc.horizon)
     inputs = np.zeros((n_u, sc.system.n_inputs))
     k = min(run.inputs.shape[0], n_u)
     inputs[:k] = run.inputs[:k]

@@ -200,13 +200,13 @@ def solve_tightened(
                        "objective": solution.objective})
         if last or solution.status is not PlanStatus.TIME_LIMIT or solution.values is None:
             break
+        left = seconds_left()
+        if left is not None and left <= 0.0:  # the caller's time limit, not the round's
+            break
         inputs = solution.values[model.layout.input_cols]
         if solution.objective < cost - ROUND_IMPROVEMENT * abs(cost):
             cost = float(solution.objective)
             continue
-        left = seconds_left()
-        if left is not None and left <= 0.0:
-            break
         solution = solve(model, left, inputs)  # no better bounds: solve on for the time left
         solve_time += solution.solve_time
         rounds[-1].update(solve_seconds=rounds[-1]["solve_seconds"] + solution.solve_time,

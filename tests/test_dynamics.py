@@ -274,3 +274,10 @@ def test_prediction_matrix_blocks():
 def test_prediction_matrices_reject_bad_horizons(H):
     with pytest.raises(ModelError, match="horizon H must be a non-negative integer"):
         prediction_matrices(double_integrator_2d(), H)
+
+
+def test_input_steps_count_the_last_input_only_when_the_signal_reads_it():
+    no_feedthrough = LinearSystem([[1.0]], [[1.0]], [[1.0]], [[0.0]], 1.0)
+    feedthrough = LinearSystem([[1.0]], [[1.0]], [[1.0]], [[0.5]], 1.0)
+    assert no_feedthrough.input_steps(10) == 10
+    assert feedthrough.input_steps(10) == 11

@@ -8,6 +8,7 @@ solver's robustness equal to the exact one.
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -123,6 +124,25 @@ def test_a_better_incumbent_starts_a_new_round(scenario, cold, costlier):
     assert second["cutoff"] == pytest.approx(cold.objective, rel=2e-4)
     assert second["binaries"] <= first["binaries"]
     assert result.solution.objective == pytest.approx(cold.objective, rel=2e-4)
+
+
+def test_no_new_round_once_the_time_limit_has_run_out(scenario, costlier):
+    # the first round's solve ends at the caller's time limit with a much cheaper plan: that
+    # plan is returned, no further bounds (their LPs would overrun the limit)
+    calls = []
+
+    def solve(model, seconds, inputs):
+        time.sleep(seconds)
+        calls.append(seconds)
+        solution = model.solve(threads=1, warm_start=inputs)
+        return dataclasses.replace(solution, status=PlanStatus.TIME_LIMIT)
+
+    result = solve_tightened(lambda b: build_model(scenario, step_bounds=None if b is None else
+                                                   (b.lower, b.upper)),
+                             solve, costlier.inputs, time_limit=1.0, threads=1)
+    assert len(calls) == 1 and calls[0] < milp_tighten.ROUND_SECONDS
+    assert len(result.rounds) == 1 and result.solution.status is PlanStatus.TIME_LIMIT
+    assert result.solution.objective < costlier.objective
 
 
 def test_no_better_incumbent_solves_on_with_the_same_bounds(scenario, cold):
