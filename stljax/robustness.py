@@ -97,9 +97,15 @@ from stljax.types import Robustness
 from stljax.types import Trace
 
 UntilConvention = Literal["inclusive", "strict"]
+Engine = Literal["auto", "jax", "native"]
 
 #: The two until conventions: ``left`` holds on ``[t, t']`` or on ``[t, t'-1]``.
 UNTIL_CONVENTIONS: tuple[str, ...] = ("inclusive", "strict")
+
+#: The engines of `robustness` and `robustness_trace`: ``"jax"`` (the jitted XLA kernels),
+#: ``"native"`` (`stljax.native`, compiled CPU loops, same values) and ``"auto"`` (native for
+#: concrete float32/float64 arrays on the CPU, JAX otherwise: inside a trace, on a GPU).
+ENGINES: tuple[str, ...] = ("auto", "jax", "native")
 
 #: How many times each jitted entry point was traced (a Python-side counter, for tests).
 _TRACE_COUNTS: collections.Counter[str] = collections.Counter()
@@ -251,6 +257,88 @@ def _check_time_range(t: int, T: int, plan: PlanNode, truncate: bool) -> None:
         )
 
 
+def _check_engine(engine: object) -> str:
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    return str(engine)
+
+
+def _native_signal(signal: ArrayLike, engine: str) -> np.ndarray | None:
+    """The signal as a NumPy float32/float64 array when the native engine runs it, else None.
+
+    ``"auto"`` picks the native engine for concrete arrays on the CPU whose dtype it runs
+    (float32/float64 once integers become the default float, as in the JAX kernels);
+    ``"native"`` insists and says why it cannot.
+    """
+    if engine == "jax":
+        return None
+    reason = None
+    if isinstance(signal, jax.core.Tracer):
+        reason = "the signal is traced (inside jax.jit/vmap/grad: use engine='jax')"
+    elif isinstance(signal, jax.Array) and any(d.platform != "cpu" for d in signal.devices()):
+        reason = f"the signal lives on {signal.devices()}, not the CPU"
+    elif not native_available():
+        reason = "numba cannot be imported"
+    if reason is None:
+        try:
+            host = np.asarray(signal)
+        except (ValueError, TypeError) as exc:
+            raise SignalError(f"signal is not a numeric array: {exc}") from None
+        if host.dtype.kind not in "biuf" and host.dtype != jnp.bfloat16:
+            raise SignalError(f"signal must be a real numeric array, got dtype {host.dtype}")
+        if host.dtype.kind in "biu":
+            host = host.astype(jnp.result_type(float))
+        if host.dtype.kind == "f" and host.dtype.itemsize in (4, 8):
+            return host.astype(jax.dtypes.canonicalize_dtype(host.dtype), copy=False)
+        reason = f"it runs float32/float64 signals, not {host.dtype}"
+    if engine == "native":
+        raise SignalError(f"engine='native' cannot run this signal: {reason}")
+    return None
+
+
+@functools.cache
+def native_available() -> bool:
+    """Whether the native engine (numba) can be imported here."""
+    try:
+        import stljax.native  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _native(
+    plan: PlanNode,
+    preds: tuple[Predicate, ...],
+    host: np.ndarray,
+    lo: int,
+    hi: int,
+    *,
+    strict: bool,
+    truncate: bool,
+    nan_anywhere: bool,
+) -> jax.Array:
+    """``(..., hi - lo + 1)`` robustness from the native engine, as a JAX array (no copy)."""
+    from stljax import native
+
+    T, n = host.shape[-2:]
+    flat = host.reshape((math.prod(host.shape[:-2]), T, n))
+    out = native.run(plan, preds, flat, lo, hi, strict=strict, truncate=truncate,
+                     nan_anywhere=nan_anywhere)
+    return jax.device_put(out.reshape(host.shape[:-2] + (hi - lo + 1,)))
+
+
+def _check_trace_length(T: int, plan: PlanNode, truncate: bool) -> int:
+    """The last time of the trace of a signal of ``T`` samples, after checking ``T``."""
+    required = 1 if truncate else plan.horizon + 1
+    if T < required:
+        raise SignalError(
+            f"a robustness trace needs at least {required} samples (horizon {plan.horizon}), "
+            f"but the signal has T={T}"
+            + ("" if truncate else "; pass truncate=True for the truncated semantics")
+        )
+    return T - 1 if truncate else T - 1 - plan.horizon
+
+
 def robustness(
     formula: Formula,
     signal: ArrayLike,
@@ -258,6 +346,7 @@ def robustness(
     *,
     until: UntilConvention = "inclusive",
     truncate: bool = False,
+    engine: Engine = "auto",
 ) -> Robustness:
     """Robustness of ``formula`` at time step ``t`` of each signal of a batch.
 
@@ -271,6 +360,8 @@ def robustness(
         until: ``"inclusive"`` (left holds on ``[t, t']``, the default) or ``"strict"``
             (left holds on ``[t, t'-1]``, as rtamt and stlpy); release follows the same.
         truncate: use the truncated semantics (module doc) instead of requiring the horizon.
+        engine: ``"auto"`` (default), ``"jax"`` or ``"native"`` (`ENGINES`); the values are
+            the same.
 
     Returns:
         ``(...)`` robustness, one value per trajectory, in the signal dtype; NaN for a
@@ -279,7 +370,8 @@ def robustness(
     Raises:
         SignalError: rank below 2, too few channels, too short for the horizon, ``t`` out of
             range, or a non-numeric signal.
-        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`.
+        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`, or ``engine`` not one of
+            `ENGINES`.
 
     >>> import numpy as np
     >>> from stljax.formula import Predicate, eventually
@@ -287,6 +379,16 @@ def robustness(
     >>> float(robustness(spec, np.array([[0.0], [1.0], [0.25]])))
     0.5
     """
+    host = _native_signal(signal, _check_engine(engine))
+    if host is not None:
+        strict = _check_until(until)
+        plan, preds = build_plan(formula)
+        _check_signal(host, preds)
+        t = _check_time(t)
+        _check_time_range(t, host.shape[-2], plan, truncate)
+        out = _native(plan, preds, host, t, t, strict=strict, truncate=bool(truncate),
+                      nan_anywhere=True)
+        return out.reshape(host.shape[:-2])
     plan, x, weights, bounds, strict = _prepare(formula, signal, until)
     t = _check_time(t)
     _check_time_range(t, x.shape[-2], plan, truncate)
@@ -301,6 +403,7 @@ def robustness_trace(
     *,
     until: UntilConvention = "inclusive",
     truncate: bool = False,
+    engine: Engine = "auto",
 ) -> Trace:
     """Robustness of ``formula`` at every time where it is defined.
 
@@ -309,6 +412,7 @@ def robustness_trace(
         signal: ``(..., T, n)`` array (see `robustness`).
         until: ``"inclusive"`` or ``"strict"`` (see `robustness`).
         truncate: use the truncated semantics: one value per sample.
+        engine: ``"auto"`` (default), ``"jax"`` or ``"native"`` (`ENGINES`).
 
     Returns:
         ``(..., T - horizon(formula))`` trace (``(..., T)`` with ``truncate``); entry ``i``
@@ -317,17 +421,19 @@ def robustness_trace(
     Raises:
         SignalError: as `robustness` (without ``truncate`` the signal needs
             ``T >= horizon(formula) + 1`` samples).
-        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`.
+        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`, or ``engine`` not one of
+            `ENGINES`.
     """
+    host = _native_signal(signal, _check_engine(engine))
+    if host is not None:
+        strict = _check_until(until)
+        plan, preds = build_plan(formula)
+        _check_signal(host, preds)
+        hi = _check_trace_length(host.shape[-2], plan, truncate)
+        return _native(plan, preds, host, 0, hi, strict=strict, truncate=bool(truncate),
+                       nan_anywhere=False)
     plan, x, weights, bounds, strict = _prepare(formula, signal, until)
-    T = x.shape[-2]
-    required = 1 if truncate else plan.horizon + 1
-    if T < required:
-        raise SignalError(
-            f"a robustness trace needs at least {required} samples (horizon {plan.horizon}), "
-            f"but the signal has T={T}"
-            + ("" if truncate else "; pass truncate=True for the truncated semantics")
-        )
+    _check_trace_length(x.shape[-2], plan, truncate)
     return _jitted("robustness_trace")(
         x, weights, bounds, plan=plan, strict=strict, truncate=bool(truncate)
     )

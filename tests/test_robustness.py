@@ -1,8 +1,13 @@
 """Exact robustness kernels: golden values, random formulas against the slow reference, NaN,
-errors, dtypes and the compile-once-per-structure cache."""
+errors, dtypes and the compile-once-per-structure cache.
+
+Every test runs once per engine (`ENGINES` but "auto"): the module fixture `engine` rebinds
+`robustness` and `robustness_trace` here to the chosen engine.
+"""
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 
@@ -38,6 +43,17 @@ from stljax.robustness import robustness_trace
 robustness_module = importlib.import_module("stljax.robustness")
 
 INF = math.inf
+
+
+@pytest.fixture(scope="module", params=["jax", "native"], autouse=True)
+def engine(request):
+    """Run the module's tests with ``engine=request.param`` (module scope: hypothesis)."""
+    names = {"robustness": robustness_module.robustness,
+             "robustness_trace": robustness_module.robustness_trace}
+    for name, fn in names.items():
+        globals()[name] = functools.partial(fn, engine=request.param)
+    yield request.param
+    globals().update(names)
 
 
 def pred(channel: int = 0, coefficient: float = 1.0, bound: float = 0.0) -> Predicate:
@@ -428,7 +444,9 @@ def _box_spec(lo: float, hi: float, a: int, b: int):
     return always(box.outside((0, 1))) & eventually(box.grow(0.5).inside((0, 1)), a, b)
 
 
-def test_second_call_with_the_same_structure_does_not_retrace():
+def test_second_call_with_the_same_structure_does_not_retrace(engine):
+    if engine != "jax":
+        pytest.skip("JAX traces (the native engine compiles once: test_native.py)")
     signal = np.random.default_rng(1).normal(size=(7, 30, 2))
     counts = robustness_module._TRACE_COUNTS
     spec = _box_spec(-0.2, 0.2, 3, 9)
@@ -441,7 +459,9 @@ def test_second_call_with_the_same_structure_does_not_retrace():
     assert dict(counts) == before
 
 
-def test_changing_predicate_numbers_does_not_retrace():
+def test_changing_predicate_numbers_does_not_retrace(engine):
+    if engine != "jax":
+        pytest.skip("JAX traces (the native engine compiles once: test_native.py)")
     rng = np.random.default_rng(2)
     signal = rng.normal(size=(5, 30, 2))
     counts = robustness_module._TRACE_COUNTS

@@ -1,0 +1,429 @@
+"""The compiled CPU engine: a `stljax.program.Program` run over a batch with numba.
+
+XLA:CPU runs the JAX kernels at its fused-reduction speed, about 4x above the memory floor
+(`stljax.robustness`). Here each trajectory is evaluated on its own, in a few buffers that stay
+in the core's cache: its channels are copied once into contiguous planes, and every instruction
+is a tight loop over the plane rows that LLVM vectorises. The batch is split over the cores in
+chunks. The program is data (an int array), so one compiled kernel serves every formula: numba
+compiles it once per dtype and caches it on disk.
+
+Exactness. The arithmetic is the JAX kernels' (each predicate ``a . s - b`` summed in channel
+order, no fused multiply-add), min/max propagate NaN, and every window and until reads exactly
+the samples of its definition, so the values, NaN included, are those of the JAX kernels. With
+``nan_anywhere`` (robustness at one time) a trajectory with a NaN sample anywhere is NaN, as
+the JAX kernels' NaN check makes it. Windows and until cost O(T) whatever their width:
+doubling for windows up to 64 samples, van Herk / Gil-Werman blocks beyond, the block until of
+`stljax.windows` (its recurrences written as loops).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from stljax import program as P
+from stljax.evaluation import PlanNode
+from stljax.formula import Predicate
+
+#: Windows of at most this many samples use doubling (log2(width) vectorised passes).
+DOUBLING_MAX_WIDTH = 64
+
+# Work rows per chunk: 0-4 windows and until, 5-6 the until doubling's ping-pong buffers, then
+# one row per power of two up to DOUBLING_MAX_WIDTH (the doubling's held minima).
+_LEVELS = 7
+_WORK_ROWS = _LEVELS + DOUBLING_MAX_WIDTH.bit_length()
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+_inline = numba.njit(cache=True, inline="always", error_model="numpy")
+
+# Loops index views from 0 (numba's negative-index wraparound on ``x[lo + t]`` stops LLVM from
+# vectorising) and combine with `np.minimum` / `np.maximum`, which propagate NaN as the JAX
+# kernels do and vectorise; a loop-invariant ``is_min`` is hoisted out of the loop by LLVM.
+
+
+@_inline
+def _op(a, b, is_min):
+    return np.minimum(a, b) if is_min else np.maximum(a, b)
+
+
+@_inline
+def _combine(out, x, is_min):
+    """``out = op(out, x)`` elementwise (views of equal length)."""
+    for k in range(out.shape[0]):
+        out[k] = _op(out[k], x[k], is_min)
+
+
+@_inline
+def _halve(src, n, dst, is_min):
+    """``dst[k] = op(src[k], src[n - half + k])`` for the ``half = ceil(n / 2)`` first ``k``
+    (the halves overlap by one sample when ``n`` is odd); returns ``half``."""
+    half = (n + 1) // 2
+    a, b, out = src[:half], src[n - half : n], dst[:half]
+    for k in range(half):
+        out[k] = _op(a[k], b[k], is_min)
+    return half
+
+
+@_jit
+def _reduce(x, is_min, tmp, tmp2):
+    """Min or max of ``x`` (non-empty) by halving, ping-ponging between ``tmp`` and ``tmp2``."""
+    n = x.shape[0]
+    if n == 1:
+        return x[0]
+    n = _halve(x, n, tmp, is_min)
+    while n > 1:
+        n = _halve(tmp, n, tmp2, is_min)
+        if n > 1:
+            n = _halve(tmp2, n, tmp, is_min)
+        else:
+            return tmp2[0]
+    return tmp[0]
+
+
+@_jit
+def _sliding(x, width, is_min, out, tmp, tmp2):
+    """``out[k] = op(x[k : k + width])`` for ``k < len(out)``; ``x`` holds
+    ``len(out) + width - 1`` samples."""
+    n_out = out.shape[0]
+    m = n_out + width - 1
+    if width <= DOUBLING_MAX_WIDTH:  # windows of 1, 2, 4, ... samples, then two overlapping
+        src = x[:m]
+        dst = tmp
+        size = 1
+        while 2 * size <= width:
+            m -= size
+            a, b, o = src[:m], src[size : size + m], dst[:m]
+            for k in range(m):
+                o[k] = _op(a[k], b[k], is_min)
+            src, dst = o, (tmp2 if dst is tmp else tmp)
+            size *= 2
+        rest = width - size
+        a, b = src[:n_out], src[rest : rest + n_out]
+        for k in range(n_out):
+            out[k] = _op(a[k], b[k], is_min)
+        return
+    # van Herk / Gil-Werman: prefix (tmp) and suffix (tmp2) within blocks of `width` samples
+    for k in range(m):
+        v = x[k]
+        tmp[k] = v if k % width == 0 else _op(tmp[k - 1], v, is_min)
+    tmp2[m - 1] = x[m - 1]
+    for k in range(m - 2, -1, -1):
+        v = x[k]
+        tmp2[k] = v if (k + 1) % width == 0 else _op(tmp2[k + 1], v, is_min)
+    a, b = tmp2[:n_out], tmp[width - 1 : width - 1 + n_out]
+    for k in range(n_out):
+        out[k] = _op(a[k], b[k], is_min)
+
+
+@_jit
+def _window(x, o, lo, hi, a, b, last, is_min, tmp, tmp2):
+    """Always (``is_min``) or eventually over ``[t + a, min(t + b, last)]`` (``b < 0``: to
+    ``last``) of the row ``x``, written to ``o[lo..hi]``; samples after ``last`` count as the
+    identity (written into ``x``)."""
+    ident = np.inf if is_min else -np.inf
+    if b < 0:  # suffix min/max to `last`
+        if lo == hi:
+            o[lo] = _reduce(x[lo + a : last + 1], is_min, tmp, tmp2)
+            return
+        acc = ident
+        for u in range(hi + a, last + 1):
+            acc = _op(acc, x[u], is_min)
+        o[hi] = acc
+        for t in range(hi - 1, lo - 1, -1):
+            if t + a <= last:
+                acc = _op(acc, x[t + a], is_min)
+            o[t] = acc
+        return
+    x[last + 1 : hi + b + 1] = ident
+    if lo == hi:
+        o[lo] = _reduce(x[lo + a : lo + b + 1], is_min, tmp, tmp2)
+        return
+    _sliding(x[lo + a : hi + b + 1], b - a + 1, is_min, o[lo : hi + 1], tmp, tmp2)
+
+
+@_jit
+def _until_doubling(left, right, size, strict, out, levels, b0, b1):
+    """``out[s] = max over t' in [s, s + size - 1] of min(right(t'), min left[s..t'])``
+    (``left[s..t'-1]`` when strict), by doubling as `stljax.windows` does:
+
+        B_2k(s) = max(B_k(s), min(M_k(s), B_k(s + k))),   M_2k(s) = min(M_k(s), M_k(s + k)),
+
+    ``M_k`` the min of left over ``k`` samples (one row of ``levels`` per power of two), then
+    the remaining ``r`` samples: ``max(B_K(s), min(M_r(s), B_K(s + r)))``. ``left`` and
+    ``right`` hold ``len(out) + size - 1`` samples; ``b0``/``b1`` are ping-pong buffers."""
+    n_out = out.shape[0]
+    m = n_out + size - 1
+    src = b0[:m]
+    first = levels[0]
+    for k in range(m):
+        src[k] = right[k] if strict else np.minimum(right[k], left[k])
+        first[k] = left[k]
+    power, level, length = 1, 0, m
+    into_b1 = True
+    while 2 * power <= size:
+        n = length - power
+        held, dst = levels[level][:n], (b1 if into_b1 else b0)[:n]
+        now, later = src[:n], src[power : power + n]
+        for k in range(n):
+            dst[k] = np.maximum(now[k], np.minimum(held[k], later[k]))
+        m_next = m - 2 * power + 1
+        h0, h1, h2 = levels[level][:m_next], levels[level][power : power + m_next], \
+            levels[level + 1][:m_next]
+        for k in range(m_next):
+            h2[k] = np.minimum(h0[k], h1[k])
+        src, length, into_b1 = dst, n, not into_b1
+        power *= 2
+        level += 1
+    rest = size - power
+    if rest == 0:
+        out[:] = src[:n_out]
+        return
+    j = 0
+    while 2 ** (j + 1) <= rest:
+        j += 1
+    shift = rest - 2**j
+    g0, g1 = levels[j][:n_out], levels[j][shift : shift + n_out]
+    now, later = src[:n_out], src[rest : rest + n_out]
+    for k in range(n_out):
+        out[k] = np.maximum(now[k], np.minimum(np.minimum(g0[k], g1[k]), later[k]))
+
+
+@_jit
+def _until(left, right, o, lo, hi, a, b, e_hi, strict, work):
+    """``left U[a, b] right`` on ``[lo, hi]`` (``b < 0``: to ``e_hi``), module doc of
+    `stljax.windows`; ``left`` is read up to ``e_hi`` (``e_hi - 1`` when strict), ``right`` from
+    ``lo + a`` to ``e_hi``. Pads both rows past those ends with the identities."""
+    inf = np.inf
+    end = hi + (a if b < 0 else b)  # the last sample the loops below touch
+    left[e_hi if strict else e_hi + 1 : end + 1] = inf
+    right[e_hi + 1 : end + 1] = -inf
+    if lo == hi:  # one time: the held prefix-min of left, then a max over the window
+        held, best = inf, -inf
+        for u in range(lo, e_hi + 1):
+            if strict and u >= lo + a:
+                best = np.maximum(best, np.minimum(right[u], held))
+            held = np.minimum(held, left[u])
+            if not strict and u >= lo + a:
+                best = np.maximum(best, np.minimum(right[u], held))
+        o[lo] = best
+        return
+    until, suffix, prefix = work[0], work[1], work[2]
+    s0, s1 = lo + a, hi + a
+    if 0 <= b and b - a + 1 <= DOUBLING_MAX_WIDTH:
+        _until_doubling(left[s0 : end + 1], right[s0 : end + 1], b - a + 1, strict,
+                        until[s0 : s1 + 1], work[_LEVELS:], work[5], work[6])
+    elif b < 0:  # to the end: the backward recurrence from e_hi (-inf after it)
+        acc = -inf
+        for s in range(max(end, e_hi), s0 - 1, -1):
+            if s <= e_hi:
+                if strict:
+                    acc = np.maximum(right[s], np.minimum(left[s], acc))
+                else:
+                    acc = np.minimum(left[s], np.maximum(right[s], acc))
+            until[s] = acc
+    else:  # blocks of w + 1 samples from s0 (stljax.windows.until_window)
+        w = b - a
+        block = w + 1
+        acc, held = -inf, inf
+        for s in range(end, s0 - 1, -1):  # until to the block end, suffix-min of left
+            if (s - s0 + 1) % block == 0 or s == end:
+                acc, held = -inf, inf
+            if strict:
+                acc = np.maximum(right[s], np.minimum(left[s], acc))
+            else:
+                acc = np.minimum(left[s], np.maximum(right[s], acc))
+            held = np.minimum(held, left[s])
+            until[s], suffix[s] = acc, held
+        held, best = inf, -inf
+        for u in range(s0, end + 1):  # prefix-until from the block start
+            if (u - s0) % block == 0:
+                held, best = inf, -inf
+            if strict:
+                best = np.maximum(best, np.minimum(right[u], held))
+                held = np.minimum(held, left[u])
+            else:
+                held = np.minimum(held, left[u])
+                best = np.maximum(best, np.minimum(right[u], held))
+            prefix[u] = best
+        for s in range(s0, s1 + 1):
+            if (s - s0) % block != 0:
+                until[s] = np.maximum(until[s], np.minimum(suffix[s], prefix[s + w]))
+    held_width = a if strict else a + 1
+    out = o[lo : hi + 1]
+    if held_width == 0:
+        out[:] = until[s0 : s1 + 1]
+        return
+    _sliding(left[lo : hi + held_width], held_width, True, out, work[3], work[4])
+    _combine(out, until[s0 : s1 + 1], True)
+
+
+@_inline
+def _signed(v, negate):
+    return -v if negate else v  # not `v * sign`: a float64 sign would promote the loop
+
+
+@_jit
+def _predicates(o, planes, lo, group, rows, weights, counts, bounds, is_min, negate, tmp):
+    """``o = op over the predicates `group` of (a . s - b)`` at the times ``lo ..`` (negated
+    first when ``negate``: ``-min(p) = max(-p)``), one fused pass per one-channel predicate.
+
+    (Four predicates in one pass measured no faster: the passes run from L1, at the speed of
+    the NaN-propagating min/max.)"""
+    n = o.shape[0]
+    for j in range(group.shape[0]):
+        p = group[j]
+        bound = bounds[p]
+        x0 = planes[rows[p, 0]][lo : lo + n]
+        w0 = weights[p, 0]
+        if counts[p] > 1:  # the sum in channel order, as the JAX kernels, then x0 * 1
+            acc = tmp[:n]
+            for t in range(n):
+                acc[t] = x0[t] * w0
+            for i in range(1, counts[p]):
+                xi, wi = planes[rows[p, i]][lo : lo + n], weights[p, i]
+                for t in range(n):
+                    acc[t] = acc[t] + xi[t] * wi
+            x0 = acc
+            for t in range(n):
+                v = _signed(x0[t] - bound, negate)
+                if j == 0:
+                    o[t] = v
+                else:
+                    o[t] = _op(o[t], v, is_min)
+        elif j == 0:  # (unswitched by hand: LLVM keeps `j == 0` in the loop)
+            for t in range(n):
+                o[t] = _signed(x0[t] * w0 - bound, negate)
+        else:
+            for t in range(n):
+                o[t] = _op(o[t], _signed(x0[t] * w0 - bound, negate), is_min)
+
+
+@_jit
+def _run_one(x, ops, args, rows, weights, counts, bounds, used, strict, buf, planes, work,
+             ones):
+    """Run the program on one ``(T, n)`` trajectory, filling ``buf`` (row k: instruction k)."""
+    T = x.shape[0]
+    for r in range(used.shape[0]):
+        c = used[r]
+        plane = planes[r]
+        for t in range(T):
+            plane[t] = x[t, c]
+    for k in range(ops.shape[0]):
+        kind, lo, hi, c0, c1, a, b, aux = (ops[k, 0], ops[k, 1], ops[k, 2], ops[k, 3],
+                                           ops[k, 4], ops[k, 5], ops[k, 6], ops[k, 7])
+        o = buf[k]
+        view = o[lo : hi + 1]
+        if kind == P.FILL:
+            view[:] = np.inf if aux > 0 else -np.inf
+        elif kind == P.PRED:
+            _predicates(view, planes, lo, args[c0:c1], rows, weights, counts, bounds, aux == 0,
+                        a != 0, work[0])
+        elif kind == P.NEG:
+            x0 = buf[c0][lo : hi + 1]
+            for t in range(view.shape[0]):
+                view[t] = -x0[t]
+        elif kind == P.MIN or kind == P.MAX:
+            view[:] = buf[args[c0]][lo : hi + 1]
+            for j in range(c0 + 1, c1):
+                _combine(view, buf[args[j]][lo : hi + 1], kind == P.MIN)
+        elif kind == P.IMPLIES:
+            x0, x1 = buf[c0][lo : hi + 1], buf[c1][lo : hi + 1]
+            for t in range(view.shape[0]):
+                view[t] = np.maximum(-x0[t], x1[t])
+        elif kind == P.WMIN or kind == P.WMAX:
+            _window(buf[c0], o, lo, hi, a, b, aux, kind == P.WMIN, work[0], work[1])
+        else:  # UNTIL
+            left = ones if c0 < 0 else buf[c0]
+            _until(left, buf[c1], o, lo, hi, a, b, aux, strict, work)
+
+
+@_inline
+def _has_nan(x):
+    flat = x.reshape(-1)
+    count = 0
+    for k in range(flat.shape[0]):
+        count += flat[k] != flat[k]
+    return count > 0
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_length, out_lo,
+                   strict, nan_anywhere, chunks, out):
+    """Evaluate a program on every trajectory of ``signal``.
+
+    Args:
+        signal: ``(B, T, n)`` C-contiguous float32 or float64.
+        ops, args, row_length, out_lo: from `stljax.program.Program`.
+        rows, weights, counts, bounds, used: `stljax.program.PredicateTables`, in the signal
+            dtype.
+        strict: the strict until convention.
+        nan_anywhere: a NaN sample anywhere makes the trajectory NaN (robustness at one time).
+        chunks: how many pieces the batch is cut into (a few per thread; passed in, as
+            `numba.get_num_threads` inside would stop numba caching the kernel).
+        out: ``(B, L)`` output, the root at the times ``out_lo ..``.
+    """
+    B, T = signal.shape[0], signal.shape[1]
+    K, L, U = ops.shape[0], out.shape[1], max(used.shape[0], 1)
+    for chunk in prange(chunks):
+        buf = np.empty((K, row_length), signal.dtype)
+        planes = np.empty((U, T), signal.dtype)
+        work = np.empty((_WORK_ROWS, row_length), signal.dtype)
+        ones = np.full(row_length, np.inf, signal.dtype)
+        stop = (chunk + 1) * B // chunks
+        for i in range(chunk * B // chunks, stop):
+            _run_one(signal[i], ops, args, rows, weights, counts, bounds, used, strict, buf,
+                     planes, work, ones)
+            out[i] = buf[K - 1][out_lo : out_lo + L]
+            if nan_anywhere and _has_nan(signal[i]):
+                out[i] = np.nan
+
+
+# ---------------------------------------------------------------------------------------------
+# The driver
+
+
+@functools.lru_cache(maxsize=256)
+def _tables(predicates: tuple[Predicate, ...], dtype: np.dtype) -> P.PredicateTables:
+    return P.predicate_tables(predicates, dtype)
+
+
+def _aligned_empty(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    """An uninitialised C-contiguous array on a 64-byte boundary, which `jax.device_put`
+    wraps without a copy on the CPU."""
+    size = math.prod(shape) * dtype.itemsize
+    raw = np.empty(size + _ALIGNMENT, np.uint8)
+    offset = -raw.ctypes.data % _ALIGNMENT
+    return raw[offset : offset + size].view(dtype).reshape(shape)
+
+
+_ALIGNMENT = 64
+_CHUNKS_PER_THREAD = 8
+
+
+def run(
+    plan: PlanNode,
+    predicates: tuple[Predicate, ...],
+    signal: np.ndarray,
+    lo: int,
+    hi: int,
+    *,
+    strict: bool,
+    truncate: bool,
+    nan_anywhere: bool,
+) -> np.ndarray:
+    """``(B, hi - lo + 1)`` robustness (64-byte aligned) of ``plan`` at the times ``lo..hi`` of
+    a ``(B, T, n)`` float32/float64 batch."""
+    B, T, _ = signal.shape
+    prog = P.compile_program(plan, T, lo, hi, strict=strict, truncate=truncate)
+    tables = _tables(predicates, signal.dtype)
+    out = _aligned_empty((B, prog.n_out), signal.dtype)
+    evaluate_batch(
+        np.ascontiguousarray(signal), prog.ops, prog.args, tables.rows, tables.weights,
+        tables.counts, tables.bounds, tables.used, prog.row_length, prog.out_lo, strict,
+        nan_anywhere, min(B, _CHUNKS_PER_THREAD * numba.get_num_threads()), out,
+    )
+    return out
