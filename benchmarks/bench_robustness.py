@@ -7,12 +7,17 @@ Specs (signals ``[x, y, vx, vy]``, boxes in the plane):
 * ``until``: ``G[0,40]((v in box) U[0,60] ((!(in obstacle)) U[5,30] (in goal)))`` (horizon 130).
 
 Each case times robustness at ``t = 0`` or the full trace for ``N`` trajectories of ``T`` steps,
-float32 or float64, and in the same run the NumPy reference, which must agree with the kernel.
+float32 or float64, with one engine (``jax``: the jitted XLA kernels; ``native``: the numba
+loops of `stljax.native`, what ``engine="auto"`` runs on the CPU), and in the same run the
+NumPy reference, which must agree with the kernel.
 ``extra_info`` holds the first-call (trace + compile + run) time, the NumPy time, the ratio and
 trajectory-steps per second. Cases above 10**7 steps run only with ``STLKIT_BENCH_FULL=1``::
 
     STLKIT_BENCH_FULL=1 .venv/bin/pytest benchmarks/bench_robustness.py --benchmark-only \\
         --benchmark-columns=min,median,rounds -k "100000"
+
+(``first_call_s`` of a native case includes loading numba's cached kernel, or compiling it
+once per dtype on a fresh install.)
 """
 
 from __future__ import annotations
@@ -131,15 +136,16 @@ NUMPY = {"nav": numpy_nav, "until": numpy_until}
 
 
 def _cases():
-    for spec in SPECS:
-        for mode in ("t0", "trace"):
-            for dtype in ("float32", "float64"):
-                for n in (1, 1_000, 100_000):
-                    for T in (200, 1_000):
-                        big = n * T > MAX_STEPS
-                        marks = [pytest.mark.skipif(big and not FULL, reason="STLKIT_BENCH_FULL")]
-                        yield pytest.param(spec, mode, dtype, n, T, marks=marks,
-                                           id=f"{spec}-{mode}-{dtype}-N{n}-T{T}")
+    for engine in ("jax", "native"):
+        for spec in SPECS:
+            for mode in ("t0", "trace"):
+                for dtype in ("float32", "float64"):
+                    for n in (1, 1_000, 100_000):
+                        for T in (200, 1_000):
+                            big = n * T > MAX_STEPS
+                            skip = pytest.mark.skipif(big and not FULL, reason="STLKIT_BENCH_FULL")
+                            yield pytest.param(engine, spec, mode, dtype, n, T, marks=[skip],
+                                               id=f"{engine}-{spec}-{mode}-{dtype}-N{n}-T{T}")
 
 
 def _signal(n: int, T: int, dtype: str) -> np.ndarray:
@@ -156,18 +162,20 @@ def _best_of(fn, rounds: int) -> float:
     return best
 
 
-@pytest.mark.parametrize(("spec_name", "mode", "dtype", "n", "T"), list(_cases()))
-def test_robustness_kernels(benchmark, spec_name, mode, dtype, n, T):
+@pytest.mark.parametrize(("engine", "spec_name", "mode", "dtype", "n", "T"), list(_cases()))
+def test_robustness_kernels(benchmark, engine, spec_name, mode, dtype, n, T):
     spec = SPECS[spec_name]
     truncate = T <= horizon(spec)
     host = _signal(n, T, dtype)
     signal = jax.device_put(host)
     if mode == "t0":
         def kernel():
-            return jax.block_until_ready(robustness(spec, signal, truncate=truncate))
+            return jax.block_until_ready(
+                robustness(spec, signal, truncate=truncate, engine=engine))
     else:
         def kernel():
-            return jax.block_until_ready(robustness_trace(spec, signal, truncate=truncate))
+            return jax.block_until_ready(
+                robustness_trace(spec, signal, truncate=truncate, engine=engine))
 
     start = time.perf_counter()
     first = kernel()  # trace + compile + one run

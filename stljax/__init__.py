@@ -1,4 +1,5 @@
-"""stljax: Signal Temporal Logic formulas, parsing, regions and fast JAX robustness kernels."""
+"""stljax: Signal Temporal Logic formulas, parsing, regions and fast robustness kernels (JAX, and a
+native CPU engine)."""
 
 from stljax.diagnostics import critical
 from stljax.errors import FormulaError
@@ -35,6 +36,7 @@ from stljax.regions import outside
 from stljax.results import Status
 from stljax.results import Summary
 from stljax.results import VerificationResult
+from stljax.robustness import ENGINES
 from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import robustness
 from stljax.robustness import robustness_fn
@@ -48,6 +50,7 @@ from stljax.verify import verify
 __all__ = [
     "Always",
     "And",
+    "ENGINES",
     "Eventually",
     "FalseF",
     "Formula",

@@ -274,7 +274,7 @@ def _native_signal(signal: ArrayLike, engine: str) -> np.ndarray | None:
         return None
     reason = None
     if isinstance(signal, jax.core.Tracer):
-        reason = "the signal is traced (inside jax.jit/vmap/grad: use engine='jax')"
+        reason = "the signal is traced (inside jax.jit, vmap or grad use robustness_fn)"
     elif isinstance(signal, jax.Array) and any(d.platform != "cpu" for d in signal.devices()):
         reason = f"the signal lives on {signal.devices()}, not the CPU"
     elif not native_available():

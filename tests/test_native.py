@@ -1,0 +1,188 @@
+"""The native engine (`stljax.native`) against the JAX kernels, and its engine selection.
+
+`test_robustness.py` runs every reference test under both engines; here the two engines are
+compared value for value (NaN and infinities included) on random formulas and signals, on
+windows that take every path of the loops (doubling, van Herk blocks, block until, suffix
+scans), and the choice that ``engine="auto"`` makes is checked.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import UNTIL_CONVENTIONS
+from helpers import assert_close
+from helpers import formulas
+from hypothesis import HealthCheck
+from hypothesis import given
+from hypothesis import settings
+from hypothesis import strategies as st
+
+from stljax import native
+from stljax import program
+from stljax.errors import SignalError
+from stljax.evaluation import build_plan
+from stljax.formula import Predicate
+from stljax.formula import Release
+from stljax.formula import always
+from stljax.formula import eventually
+from stljax.formula import until
+from stljax.horizon import horizon
+from stljax.regions import Polytope
+from stljax.robustness import ENGINES
+from stljax.robustness import robustness
+from stljax.robustness import robustness_trace
+
+
+def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicate:
+    return Predicate((channel,), (coefficient,), bound)
+
+
+def _both(entry, formula, signal, **options):
+    """The two engines' results of ``entry`` as NumPy arrays."""
+    jax_out = np.asarray(entry(formula, signal, engine="jax", **options))
+    native_out = entry(formula, signal, engine="native", **options)
+    assert isinstance(native_out, jax.Array)
+    assert native_out.dtype == jax_out.dtype and native_out.shape == jax_out.shape
+    return jax_out, np.asarray(native_out)
+
+
+def _assert_same(jax_out: np.ndarray, native_out: np.ndarray) -> None:
+    """NaN and infinities exactly where the other has them; numbers within the tolerance
+    policy (XLA's algebraic rewrites, e.g. of negations around a sum, move the last bits
+    where a predicate cancels)."""
+    np.testing.assert_array_equal(np.isnan(native_out), np.isnan(jax_out))
+    finite = np.isfinite(jax_out)
+    np.testing.assert_array_equal(native_out[~finite], jax_out[~finite])
+    assert_close(native_out[finite], jax_out[finite], jax_out.dtype)
+
+
+def _signal(rng, shape, dtype, specials: bool):
+    x = np.round(rng.normal(size=shape), 1).astype(dtype)  # ties on purpose
+    if specials:
+        flat = x.reshape(-1)
+        picks = rng.integers(0, flat.size, size=3)
+        flat[picks] = rng.choice([np.nan, np.inf, -np.inf], size=3)
+    return x
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    formula=formulas(n_channels=3, max_leaves=10, max_end=6),
+    extra=st.integers(0, 5),
+    t=st.integers(0, 3),
+    seed=st.integers(0, 2**32 - 1),
+    until_convention=st.sampled_from(UNTIL_CONVENTIONS),
+    truncate=st.booleans(),
+    specials=st.booleans(),
+    dtype=st.sampled_from([np.float64, np.float32]),
+)
+def test_same_values_as_the_jax_kernels(
+    formula, extra, t, seed, until_convention, truncate, specials, dtype
+):
+    rng = np.random.default_rng(seed)
+    length = t + horizon(formula) + 1 + extra
+    if truncate:
+        length = t + 1 + int(rng.integers(0, horizon(formula) + 2))
+    signal = _signal(rng, (3, length, 3), dtype, specials)
+    options = {"until": until_convention, "truncate": truncate}
+    _assert_same(*_both(robustness_trace, formula, signal, **options))
+    _assert_same(*_both(robustness, formula, signal, t=t, **options))
+
+
+WIDE = [
+    always(pred(0), 3, 80),  # van Herk blocks
+    eventually(pred(0), 2, 40),  # doubling
+    always(pred(0)),  # suffix scan
+    until(pred(0, 1.0, -1.0), pred(1), 2, 75),  # block until
+    until(pred(0, 1.0, -1.0), pred(1), 4, 30),  # until by doubling
+    until(pred(0, 1.0, -1.0), pred(1), 3, None),  # until to the end
+    Release(pred(1), pred(0, 1.0, -0.5), 0, 66),
+    eventually(always(pred(0), 0, 65) | pred(1), 5, 70),
+]
+
+
+@pytest.mark.parametrize("formula", WIDE, ids=str)
+@pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
+@pytest.mark.parametrize("truncate", [False, True])
+def test_every_window_path_matches(formula, until_convention, truncate):
+    rng = np.random.default_rng(len(str(formula)))
+    signal = _signal(rng, (4, horizon(formula) + 150, 2), np.float64, False)
+    options = {"until": until_convention, "truncate": truncate}
+    _assert_same(*_both(robustness_trace, formula, signal, **options))
+    for t in (0, 7):
+        _assert_same(*_both(robustness, formula, signal, t=t, **options))
+
+
+def test_region_specs_on_a_batch_in_float32():
+    obstacle = Polytope.from_box([-0.3, -0.3], [0.2, 0.2])
+    goal = Polytope.from_vertices([(0.5, 0.5), (0.9, 0.6), (0.7, 0.95)])  # 2-channel rows
+    spec = always(obstacle.outside((0, 1))) & eventually(goal.inside((0, 1)), 50, 80)
+    signal = np.random.default_rng(3).uniform(-1, 1, (64, 200, 4)).astype(np.float32)
+    signal[5, 17, 3] = np.nan  # a channel no predicate reads
+    jax_rho, native_rho = _both(robustness, spec, signal)
+    _assert_same(jax_rho, native_rho)
+    assert np.isnan(native_rho[5]) and np.isnan(native_rho).sum() == 1
+    _assert_same(*_both(robustness_trace, spec, signal))
+
+
+def test_auto_runs_native_on_concrete_cpu_arrays(monkeypatch):
+    spec = eventually(pred(0), 0, 2)
+    signal = np.arange(8.0).reshape(2, 4, 1)
+    calls = []
+    monkeypatch.setattr(native, "run", lambda *a, **k: calls.append(1) or _run(*a, **k))
+    np.testing.assert_array_equal(np.asarray(robustness(spec, signal)), [2.0, 6.0])
+    np.testing.assert_array_equal(np.asarray(robustness(spec, jnp.asarray(signal))), [2.0, 6.0])
+    assert len(calls) == 2
+    np.testing.assert_array_equal(np.asarray(robustness(spec, signal, engine="jax")), [2.0, 6.0])
+    assert len(calls) == 2
+
+
+_run = native.run
+
+
+def test_engine_errors():
+    spec = pred(0)
+    with pytest.raises(ValueError, match=r"engine must be one of \('auto', 'jax', 'native'\)"):
+        robustness(spec, np.zeros((2, 1)), engine="numba")
+    with pytest.raises(SignalError, match=r"engine='native' cannot run this signal: .*float16"):
+        robustness_trace(spec, np.zeros((2, 1), np.float16), engine="native")
+    with pytest.raises(SignalError, match=r"engine='native' .*traced .*use robustness_fn"):
+        jax.jit(lambda s: robustness(spec, s, engine="native"))(np.zeros((2, 1)))
+    # auto falls back to the JAX kernels where the native engine cannot run
+    assert robustness(spec, np.ones((2, 1), np.float16)).dtype == np.float16
+    assert "native" in ENGINES
+
+
+def test_one_compiled_kernel_serves_every_formula():
+    signal = np.random.default_rng(0).normal(size=(3, 40, 2))
+    specs = [always(pred(0), 0, k) | until(pred(1), pred(0), 1, k + 2) for k in range(1, 6)]
+    robustness(specs[0], signal, engine="native")
+    before = len(native.evaluate_batch.signatures)
+    for spec in specs:
+        robustness(spec, signal, engine="native")
+        robustness_trace(spec, signal, engine="native")
+    assert len(native.evaluate_batch.signatures) == before
+
+
+def test_program_ranges_follow_the_evaluator():
+    spec = always(pred(0), 0, 4) & eventually(pred(1), 2, 3)
+    plan, _ = build_plan(spec)
+    prog = program.compile_program(plan, 20, 0, 0, strict=False, truncate=False)
+    kinds = prog.ops[:, 0].tolist()
+    assert kinds == [program.PRED, program.WMIN, program.PRED, program.WMAX, program.MIN]
+    # the predicates are evaluated only where their windows read them
+    assert prog.ops[0, 1:3].tolist() == [0, 4] and prog.ops[2, 1:3].tolist() == [2, 3]
+    assert prog.n_out == 1 and prog.row_length == 20 + horizon(spec) + 1
+
+
+def test_outputs_are_aligned_and_empty_batches_work():
+    spec = always(pred(0), 0, 2)
+    plan, preds = build_plan(spec)
+    out = native.run(plan, preds, np.zeros((5, 9, 1)), 0, 6, strict=False, truncate=False,
+                     nan_anywhere=False)
+    assert out.ctypes.data % 64 == 0 and out.shape == (5, 7)
+    assert robustness(spec, np.zeros((0, 9, 1)), engine="native").shape == (0,)
+    assert robustness_trace(spec, np.zeros((2, 0, 9, 1)), engine="native").shape == (2, 0, 7)
