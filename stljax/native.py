@@ -3,13 +3,16 @@
 XLA:CPU runs the JAX kernels at its fused-reduction speed, about 4x above the memory floor
 (`stljax.robustness`). Here each trajectory is evaluated on its own, in a few buffers that stay
 in the core's cache: its channels are copied once into contiguous planes, and every instruction
-is a tight loop over the plane rows that LLVM vectorises. The batch is split over the cores in
-chunks. The program is data (an int array), so one compiled kernel serves every formula: numba
-compiles it once per dtype and caches it on disk.
+is a tight loop over the plane rows that LLVM vectorises. The kernel releases the GIL, and the
+batch is cut into one slice per core, run on a thread pool (numba's own ``parallel=True``
+measured no faster and made the first compile 17 s instead of 12 s). The program is data (an
+int array), so one compiled kernel serves every formula: numba compiles it once per dtype
+(about 10 s, on first use) and caches it on disk.
 
-Exactness. The arithmetic is the JAX kernels' (each predicate ``a . s - b`` summed in channel
-order, no fused multiply-add), min/max propagate NaN, and every window and until reads exactly
-the samples of its definition, so the values, NaN included, are those of the JAX kernels. With
+Exactness. Each predicate ``a . s - b`` is summed in channel order with no fused multiply-add,
+min/max propagate NaN, and every window and until reads exactly the samples of its definition,
+so NaN and infinities land where the JAX kernels put them and the numbers agree to the last
+bits that XLA's algebraic rewrites move (tests/test_native.py). With
 ``nan_anywhere`` (robustness at one time) a trajectory with a NaN sample anywhere is NaN, as
 the JAX kernels' NaN check makes it. Windows and until cost O(T) whatever their width:
 doubling for windows up to 64 samples, van Herk / Gil-Werman blocks beyond, the block until of
@@ -18,12 +21,13 @@ doubling for windows up to 64 samples, van Herk / Gil-Werman blocks beyond, the 
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
+import os
 
 import numba
 import numpy as np
-from numba import prange
 
 from stljax import program as P
 from stljax.evaluation import PlanNode
@@ -366,10 +370,11 @@ def _has_nan(x):
     return count > 0
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_length, out_lo,
-                   strict, nan_anywhere, chunks, out):
-    """Evaluate a program on every trajectory of ``signal``.
+                   strict, nan_anywhere, out):
+    """Evaluate a program on every trajectory of ``signal`` (releases the GIL: the driver runs
+    one call per thread on slices of the batch).
 
     Args:
         signal: ``(B, T, n)`` C-contiguous float32 or float64.
@@ -378,25 +383,21 @@ def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_l
             dtype.
         strict: the strict until convention.
         nan_anywhere: a NaN sample anywhere makes the trajectory NaN (robustness at one time).
-        chunks: how many pieces the batch is cut into (a few per thread; passed in, as
-            `numba.get_num_threads` inside would stop numba caching the kernel).
         out: ``(B, L)`` output, the root at the times ``out_lo ..``.
     """
-    B, T = signal.shape[0], signal.shape[1]
+    T = signal.shape[1]
     K, L, U = ops.shape[0], out.shape[1], max(used.shape[0], 1)
-    for chunk in prange(chunks):
-        buf = np.empty((K, row_length), signal.dtype)
-        planes = np.empty((U, T), signal.dtype)
-        work = np.empty((_WORK_ROWS, row_length), signal.dtype)
-        ones = np.full(row_length, np.inf, signal.dtype)
-        stop = (chunk + 1) * B // chunks
-        for i in range(chunk * B // chunks, stop):
-            if nan_anywhere and _has_nan(signal[i]):
-                out[i] = np.nan
-                continue
-            _run_one(signal[i], ops, args, rows, weights, counts, bounds, used, strict, buf,
-                     planes, work, ones)
-            out[i] = buf[K - 1][out_lo : out_lo + L]
+    buf = np.empty((K, row_length), signal.dtype)
+    planes = np.empty((U, T), signal.dtype)
+    work = np.empty((_WORK_ROWS, row_length), signal.dtype)
+    ones = np.full(row_length, np.inf, signal.dtype)
+    for i in range(signal.shape[0]):
+        if nan_anywhere and _has_nan(signal[i]):
+            out[i] = np.nan
+            continue
+        _run_one(signal[i], ops, args, rows, weights, counts, bounds, used, strict, buf, planes,
+                 work, ones)
+        out[i] = buf[K - 1][out_lo : out_lo + L]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -418,7 +419,20 @@ def _aligned_empty(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
 
 
 _ALIGNMENT = 64
-_CHUNKS_PER_THREAD = 8
+
+#: Trajectory-steps below which the driver runs one thread (a thread's start costs more).
+_MIN_STEPS_PER_THREAD = 50_000
+
+
+@functools.cache
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    return concurrent.futures.ThreadPoolExecutor(_threads(), thread_name_prefix="stljax-native")
+
+
+@functools.cache
+def _threads() -> int:
+    return max(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+               else (os.cpu_count() or 1), 1)
 
 
 def run(
@@ -438,9 +452,21 @@ def run(
     prog = P.compile_program(plan, T, lo, hi, strict=strict, truncate=truncate)
     tables = _tables(predicates, signal.dtype)
     out = _aligned_empty((B, prog.n_out), signal.dtype)
-    evaluate_batch(
-        np.ascontiguousarray(signal), prog.ops, prog.args, tables.rows, tables.weights,
-        tables.counts, tables.bounds, tables.used, prog.row_length, prog.out_lo, strict,
-        nan_anywhere, min(B, _CHUNKS_PER_THREAD * numba.get_num_threads()), out,
-    )
+    signal = np.ascontiguousarray(signal)
+    pieces = max(min(_threads(), B * T // _MIN_STEPS_PER_THREAD), 1)
+    cuts = [B * k // pieces for k in range(pieces + 1)]
+
+    def piece(k: int) -> None:
+        lo_k, hi_k = cuts[k], cuts[k + 1]
+        evaluate_batch(
+            signal[lo_k:hi_k], prog.ops, prog.args, tables.rows, tables.weights, tables.counts,
+            tables.bounds, tables.used, prog.row_length, prog.out_lo, strict, nan_anywhere,
+            out[lo_k:hi_k],
+        )
+
+    if pieces == 1:
+        piece(0)
+    else:
+        for future in [_pool().submit(piece, k) for k in range(pieces)]:
+            future.result()
     return out

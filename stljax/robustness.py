@@ -104,8 +104,14 @@ UNTIL_CONVENTIONS: tuple[str, ...] = ("inclusive", "strict")
 
 #: The engines of `robustness` and `robustness_trace`: ``"jax"`` (the jitted XLA kernels),
 #: ``"native"`` (`stljax.native`, compiled CPU loops, same values) and ``"auto"`` (native for
-#: concrete float32/float64 arrays on the CPU, JAX otherwise: inside a trace, on a GPU).
+#: concrete float32/float64 CPU arrays of at least `AUTO_NATIVE_MIN_STEPS` trajectory-steps,
+#: JAX otherwise: inside a trace, on a GPU, and for small inputs).
 ENGINES: tuple[str, ...] = ("auto", "jax", "native")
+
+#: Below this many trajectory-steps ``engine="auto"`` keeps the JAX kernels: their per-call
+#: cost is small there too, and the native engine's first use on a machine compiles it (about
+#: 10 s per dtype, then cached on disk), which a planner's one-trajectory check should not pay.
+AUTO_NATIVE_MIN_STEPS = 2**15
 
 #: How many times each jitted entry point was traced (a Python-side counter, for tests).
 _TRACE_COUNTS: collections.Counter[str] = collections.Counter()
@@ -267,8 +273,9 @@ def _native_signal(signal: ArrayLike, engine: str) -> np.ndarray | None:
     """The signal as a NumPy float32/float64 array when the native engine runs it, else None.
 
     ``"auto"`` picks the native engine for concrete arrays on the CPU whose dtype it runs
-    (float32/float64 once integers become the default float, as in the JAX kernels);
-    ``"native"`` insists and says why it cannot.
+    (float32/float64 once integers become the default float, as in the JAX kernels) with at
+    least `AUTO_NATIVE_MIN_STEPS` trajectory-steps; ``"native"`` insists and says why it
+    cannot.
     """
     if engine == "jax":
         return None
@@ -289,6 +296,9 @@ def _native_signal(signal: ArrayLike, engine: str) -> np.ndarray | None:
         if host.dtype.kind in "biu":
             host = host.astype(jnp.result_type(float))
         if host.dtype.kind == "f" and host.dtype.itemsize in (4, 8):
+            steps = math.prod(host.shape[:-1]) if host.ndim >= 2 else 0
+            if engine == "auto" and steps < AUTO_NATIVE_MIN_STEPS:
+                return None
             return host.astype(jax.dtypes.canonicalize_dtype(host.dtype), copy=False)
         reason = f"it runs float32/float64 signals, not {host.dtype}"
     if engine == "native":
