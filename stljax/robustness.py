@@ -35,7 +35,16 @@ samples follow IEEE arithmetic. XLA:CPU's YNNPACK fusions drop NaN in min/max re
 (jaxlib 0.10), so the kernels are compiled without them (`_XLA_OPTIONS`), and reductions are
 written as halving trees of elementwise min/max (`stljax.windows.reduce`).
 
-How it is fast (DESIGN.md, "Exact kernels"):
+Engines. ``engine="jax"`` runs the jitted kernels below; ``engine="native"`` runs the same
+plan, with the same time ranges and NaN rules, as compiled CPU loops (`stljax.program`,
+`stljax.native`). Measured on N = 100 000 x T = 1 000 float32 (`benchmarks/bench_robustness.py`,
+one run): traces 2.9x (nav spec) and 1.8x (nested until) faster than XLA:CPU; at one time
+step no faster (nav 0.22 s vs 0.16 s, until 0.27 s vs 0.29 s): there XLA fuses the reduction
+with the predicates in one pass, and the native loops go through a row per operator. So
+``engine="auto"`` (the default) runs `robustness_trace` natively for concrete float32/float64
+CPU arrays of at least `AUTO_NATIVE_MIN_STEPS` trajectory-steps and `robustness` on JAX.
+
+How the JAX kernels are fast (DESIGN.md, "Exact kernels"):
 
 * Compile once per structure. A formula becomes a `PlanNode` tree in which each predicate is
   replaced by its index ``p`` into a stacked ``(n, P)`` coefficient matrix and ``(P,)`` bounds,
@@ -103,9 +112,9 @@ Engine = Literal["auto", "jax", "native"]
 UNTIL_CONVENTIONS: tuple[str, ...] = ("inclusive", "strict")
 
 #: The engines of `robustness` and `robustness_trace`: ``"jax"`` (the jitted XLA kernels),
-#: ``"native"`` (`stljax.native`, compiled CPU loops, same values) and ``"auto"`` (native for
-#: concrete float32/float64 CPU arrays of at least `AUTO_NATIVE_MIN_STEPS` trajectory-steps,
-#: JAX otherwise: inside a trace, on a GPU, and for small inputs).
+#: ``"native"`` (`stljax.native`, compiled CPU loops, same values) and ``"auto"`` (the faster
+#: one as measured, module doc: native for traces of concrete float32/float64 CPU arrays of at
+#: least `AUTO_NATIVE_MIN_STEPS` trajectory-steps, JAX otherwise).
 ENGINES: tuple[str, ...] = ("auto", "jax", "native")
 
 #: Below this many trajectory-steps ``engine="auto"`` keeps the JAX kernels: their per-call
@@ -269,15 +278,15 @@ def _check_engine(engine: object) -> str:
     return str(engine)
 
 
-def _native_signal(signal: ArrayLike, engine: str) -> np.ndarray | None:
+def _native_signal(signal: ArrayLike, engine: str, *, auto_native: bool) -> np.ndarray | None:
     """The signal as a NumPy float32/float64 array when the native engine runs it, else None.
 
-    ``"auto"`` picks the native engine for concrete arrays on the CPU whose dtype it runs
-    (float32/float64 once integers become the default float, as in the JAX kernels) with at
-    least `AUTO_NATIVE_MIN_STEPS` trajectory-steps; ``"native"`` insists and says why it
-    cannot.
+    ``"auto"`` picks the native engine where ``auto_native`` (the entry point it is faster
+    for) for concrete arrays on the CPU whose dtype it runs (float32/float64 once integers
+    become the default float, as in the JAX kernels) with at least `AUTO_NATIVE_MIN_STEPS`
+    trajectory-steps; ``"native"`` insists and says why it cannot.
     """
-    if engine == "jax":
+    if engine == "jax" or (engine == "auto" and not auto_native):
         return None
     reason = None
     if isinstance(signal, jax.core.Tracer):
@@ -389,7 +398,7 @@ def robustness(
     >>> float(robustness(spec, np.array([[0.0], [1.0], [0.25]])))
     0.5
     """
-    host = _native_signal(signal, _check_engine(engine))
+    host = _native_signal(signal, _check_engine(engine), auto_native=False)
     if host is not None:
         strict = _check_until(until)
         plan, preds = build_plan(formula)
@@ -434,7 +443,7 @@ def robustness_trace(
         ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`, or ``engine`` not one of
             `ENGINES`.
     """
-    host = _native_signal(signal, _check_engine(engine))
+    host = _native_signal(signal, _check_engine(engine), auto_native=True)
     if host is not None:
         strict = _check_until(until)
         plan, preds = build_plan(formula)

@@ -129,18 +129,18 @@ def test_region_specs_on_a_batch_in_float32():
     _assert_same(*_both(robustness_trace, spec, signal))
 
 
-def test_auto_runs_native_on_large_concrete_cpu_arrays(monkeypatch):
+def test_auto_runs_native_for_large_traces_on_the_cpu(monkeypatch):
     spec = eventually(pred(0), 0, 2)
     T = 4
     big = np.tile(np.arange(T, dtype=float)[:, None], (AUTO_NATIVE_MIN_STEPS // T, 1, 1))
     small = big[:2]
     calls = []
     monkeypatch.setattr(native, "run", lambda *a, **k: calls.append(1) or _run(*a, **k))
-    assert (np.asarray(robustness(spec, big)) == 2.0).all()
+    assert (np.asarray(robustness_trace(spec, big)) == [2.0, 3.0]).all()
     assert (np.asarray(robustness_trace(spec, jnp.asarray(big))) == [2.0, 3.0]).all()
     assert len(calls) == 2
-    np.testing.assert_array_equal(np.asarray(robustness(spec, small)), [2.0, 2.0])  # JAX
-    np.testing.assert_array_equal(np.asarray(robustness(spec, big, engine="jax"))[:2], [2, 2])
+    np.testing.assert_array_equal(np.asarray(robustness_trace(spec, small)), [[2, 3], [2, 3]])
+    assert (np.asarray(robustness(spec, big)) == 2.0).all()  # one time step: JAX
     assert len(calls) == 2
     np.testing.assert_array_equal(np.asarray(robustness(spec, small, engine="native")), [2, 2])
     assert len(calls) == 3
