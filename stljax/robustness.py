@@ -293,7 +293,7 @@ def _native_signal(signal: ArrayLike, engine: str, *, auto_native: bool) -> np.n
         reason = "the signal is traced (inside jax.jit, vmap or grad use robustness_fn)"
     elif isinstance(signal, jax.Array) and any(d.platform != "cpu" for d in signal.devices()):
         reason = f"the signal lives on {signal.devices()}, not the CPU"
-    elif not native_available():
+    elif not _native_available():
         reason = "numba cannot be imported"
     if reason is None:
         try:
@@ -316,7 +316,7 @@ def _native_signal(signal: ArrayLike, engine: str, *, auto_native: bool) -> np.n
 
 
 @functools.cache
-def native_available() -> bool:
+def _native_available() -> bool:
     """Whether the native engine (numba) can be imported here."""
     try:
         import stljax.native  # noqa: F401
