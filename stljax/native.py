@@ -36,7 +36,7 @@ from stljax.formula import Predicate
 #: Windows of at most this many samples use doubling (log2(width) vectorised passes).
 DOUBLING_MAX_WIDTH = 64
 
-# Work rows per chunk: 0-4 windows and until, 5-6 the until doubling's ping-pong buffers, then
+# Work rows per thread: 0-4 windows and until, 5-6 the until doubling's ping-pong buffers, then
 # one row per power of two up to DOUBLING_MAX_WIDTH (the doubling's held minima).
 _LEVELS = 7
 _WORK_ROWS = _LEVELS + DOUBLING_MAX_WIDTH.bit_length()
@@ -96,14 +96,14 @@ def _sliding(x, width, is_min, out, tmp, tmp2):
     m = n_out + width - 1
     if width <= DOUBLING_MAX_WIDTH:  # windows of 1, 2, 4, ... samples, then two overlapping
         src = x[:m]
-        dst = tmp
+        into_tmp2 = False
         size = 1
         while 2 * size <= width:
             m -= size
-            a, b, o = src[:m], src[size : size + m], dst[:m]
+            a, b, o = src[:m], src[size : size + m], (tmp2 if into_tmp2 else tmp)[:m]
             for k in range(m):
                 o[k] = _op(a[k], b[k], is_min)
-            src, dst = o, (tmp2 if dst is tmp else tmp)
+            src, into_tmp2 = o, not into_tmp2
             size *= 2
         rest = width - size
         a, b = src[:n_out], src[rest : rest + n_out]
