@@ -133,7 +133,8 @@ def _window(x, o, lo, hi, a, b, last, is_min, tmp, tmp2):
         if lo == hi:
             o[lo] = _reduce(x[lo + a : last + 1], is_min, tmp, tmp2)
             return
-        acc = ident
+        tmp[0] = ident
+        acc = tmp[0]  # in the row dtype: a float64 accumulator would convert at every step
         for u in range(hi + a, last + 1):
             acc = _op(acc, x[u], is_min)
         o[hi] = acc
