@@ -32,9 +32,7 @@ import numpy as np
 from stljax import program as P
 from stljax.evaluation import PlanNode
 from stljax.formula import Predicate
-
-#: Windows of at most this many samples use doubling (log2(width) vectorised passes).
-DOUBLING_MAX_WIDTH = 64
+from stljax.windows import DOUBLING_MAX_WIDTH  # the JAX kernels' doubling/blocks threshold
 
 # Work rows per thread: 0-4 windows and until, 5-6 the until doubling's ping-pong buffers, then
 # one row per power of two up to DOUBLING_MAX_WIDTH (the doubling's held minima).

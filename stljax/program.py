@@ -91,10 +91,11 @@ def predicate_tables(predicates: Sequence[Predicate], dtype: np.dtype) -> Predic
     used = sorted({c for p in predicates for c in p.channels})
     row_of = {c: r for r, c in enumerate(used)}
     width = max((len(p.channels) for p in predicates), default=1)
-    rows = np.zeros((max(len(predicates), 1), width), np.int64)
-    weights = np.zeros((max(len(predicates), 1), width), dtype)
-    counts = np.zeros(max(len(predicates), 1), np.int64)
-    bounds = np.zeros(max(len(predicates), 1), dtype)
+    size = max(len(predicates), 1)  # numba needs non-empty tables
+    rows = np.zeros((size, width), np.int64)
+    weights = np.zeros((size, width), dtype)
+    counts = np.zeros(size, np.int64)
+    bounds = np.zeros(size, dtype)
     for i, pred in enumerate(predicates):
         counts[i] = len(pred.channels)
         rows[i, : counts[i]] = [row_of[c] for c in pred.channels]

@@ -217,11 +217,17 @@ def _as_signal(signal: ArrayLike) -> jax.Array:
             dtype = np.asarray(signal).dtype
         except (ValueError, TypeError) as exc:
             raise SignalError(f"signal is not a numeric array: {exc}") from None
+    target = _float_dtype(dtype)
+    # floats go without a dtype: with x64 off, JAX warns on an explicit float64
+    return jnp.asarray(signal) if target == dtype else jnp.asarray(signal, dtype=target)
+
+
+def _float_dtype(dtype: np.dtype) -> np.dtype:
+    """The dtype a signal of ``dtype`` is evaluated in: floats kept, ints and bools the
+    default float dtype; anything else is a `SignalError`."""
     if dtype.kind not in "biuf" and dtype != jnp.bfloat16:
         raise SignalError(f"signal must be a real numeric array, got dtype {dtype}")
-    if dtype.kind in "biu":
-        return jnp.asarray(signal, dtype=jnp.result_type(float))
-    return jnp.asarray(signal)
+    return np.dtype(jnp.result_type(float)) if dtype.kind in "biu" else dtype
 
 
 def _check_signal(x: jax.Array, preds: Sequence[Predicate]) -> int:
@@ -300,10 +306,7 @@ def _native_signal(signal: ArrayLike, engine: str, *, auto_native: bool) -> np.n
             host = np.asarray(signal)
         except (ValueError, TypeError) as exc:
             raise SignalError(f"signal is not a numeric array: {exc}") from None
-        if host.dtype.kind not in "biuf" and host.dtype != jnp.bfloat16:
-            raise SignalError(f"signal must be a real numeric array, got dtype {host.dtype}")
-        if host.dtype.kind in "biu":
-            host = host.astype(jnp.result_type(float))
+        host = host.astype(_float_dtype(host.dtype), copy=False)
         if host.dtype.kind == "f" and host.dtype.itemsize in (4, 8):
             steps = math.prod(host.shape[:-1]) if host.ndim >= 2 else 0
             if engine == "auto" and steps < AUTO_NATIVE_MIN_STEPS:
@@ -325,6 +328,17 @@ def _native_available() -> bool:
     return True
 
 
+def _prepare_native(
+    formula: Formula, host: np.ndarray, until: object
+) -> tuple[PlanNode, tuple[Predicate, ...], bool]:
+    """`_prepare` for the native engine: the plan, its predicates and the until convention,
+    after checking the signal's shape (the predicates' numbers go in `stljax.native`)."""
+    strict = _check_until(until)
+    plan, preds = build_plan(formula)
+    _check_signal(host, preds)
+    return plan, preds, strict
+
+
 def _native(
     plan: PlanNode,
     preds: tuple[Predicate, ...],
@@ -339,8 +353,7 @@ def _native(
     """``(..., hi - lo + 1)`` robustness from the native engine, as a JAX array (no copy)."""
     from stljax import native
 
-    T, n = host.shape[-2:]
-    flat = host.reshape((math.prod(host.shape[:-2]), T, n))
+    flat = _flatten_batch(host)
     out = native.run(plan, preds, flat, lo, hi, strict=strict, truncate=truncate,
                      nan_anywhere=nan_anywhere)
     return jax.device_put(out.reshape(host.shape[:-2] + (hi - lo + 1,)))
@@ -400,9 +413,7 @@ def robustness(
     """
     host = _native_signal(signal, _check_engine(engine), auto_native=False)
     if host is not None:
-        strict = _check_until(until)
-        plan, preds = build_plan(formula)
-        _check_signal(host, preds)
+        plan, preds, strict = _prepare_native(formula, host, until)
         t = _check_time(t)
         _check_time_range(t, host.shape[-2], plan, truncate)
         out = _native(plan, preds, host, t, t, strict=strict, truncate=bool(truncate),
@@ -445,9 +456,7 @@ def robustness_trace(
     """
     host = _native_signal(signal, _check_engine(engine), auto_native=True)
     if host is not None:
-        strict = _check_until(until)
-        plan, preds = build_plan(formula)
-        _check_signal(host, preds)
+        plan, preds, strict = _prepare_native(formula, host, until)
         hi = _check_trace_length(host.shape[-2], plan, truncate)
         return _native(plan, preds, host, 0, hi, strict=strict, truncate=bool(truncate),
                        nan_anywhere=False)

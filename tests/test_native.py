@@ -129,6 +129,9 @@ def test_region_specs_on_a_batch_in_float32():
     _assert_same(*_both(robustness_trace, spec, signal))
 
 
+_run = native.run
+
+
 def test_auto_runs_native_for_large_traces_on_the_cpu(monkeypatch):
     spec = eventually(pred(0), 0, 2)
     T = 4
@@ -144,9 +147,6 @@ def test_auto_runs_native_for_large_traces_on_the_cpu(monkeypatch):
     assert len(calls) == 2
     np.testing.assert_array_equal(np.asarray(robustness(spec, small, engine="native")), [2, 2])
     assert len(calls) == 3
-
-
-_run = native.run
 
 
 def test_engine_errors():
