@@ -8,7 +8,8 @@ Specs (signals ``[x, y, vx, vy]``, boxes in the plane):
 
 Each case times robustness at ``t = 0`` or the full trace for ``N`` trajectories of ``T`` steps,
 float32 or float64, with one engine (``jax``: the jitted XLA kernels; ``native``: the numba
-loops of `stljax.native`, what ``engine="auto"`` runs on the CPU), and in the same run the
+interpreter of `stljax.native`; ``fused``: the code generated per formula of `stljax.fused`;
+``engine="auto"`` picks among them by size, `stljax.robustness`), and in the same run the
 NumPy reference, which must agree with the kernel.
 ``extra_info`` holds the first-call (trace + compile + run) time, the NumPy time, the ratio and
 trajectory-steps per second. Cases above 10**7 steps run only with ``STLKIT_BENCH_FULL=1``::
@@ -17,7 +18,8 @@ trajectory-steps per second. Cases above 10**7 steps run only with ``STLKIT_BENC
         --benchmark-columns=min,median,rounds -k "100000"
 
 (``first_call_s`` of a native case includes loading numba's cached kernel, or compiling it
-once per dtype on a fresh install.)
+once per dtype on a fresh install; of a fused case, loading or compiling the code generated for
+the formula's structure.)
 """
 
 from __future__ import annotations
@@ -136,7 +138,7 @@ NUMPY = {"nav": numpy_nav, "until": numpy_until}
 
 
 def _cases():
-    for engine in ("jax", "native"):
+    for engine in ("jax", "native", "fused"):
         for spec in SPECS:
             for mode in ("t0", "trace"):
                 for dtype in ("float32", "float64"):

@@ -1,5 +1,5 @@
-"""stljax: Signal Temporal Logic formulas, parsing, regions and fast robustness kernels (JAX, and a
-native CPU engine)."""
+"""stljax: Signal Temporal Logic formulas, parsing, regions and fast robustness kernels (JAX, and
+two compiled CPU engines: an interpreter and code generated per formula)."""
 
 from stljax.diagnostics import critical
 from stljax.errors import FormulaError

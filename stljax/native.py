@@ -25,6 +25,7 @@ import concurrent.futures
 import functools
 import math
 import os
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -32,6 +33,8 @@ import numpy as np
 from stljax import program as P
 from stljax.evaluation import PlanNode
 from stljax.formula import Predicate
+from stljax.intrinsics import maximum
+from stljax.intrinsics import minimum
 from stljax.windows import DOUBLING_MAX_WIDTH  # the JAX kernels' doubling/blocks threshold
 
 # Work rows per thread: 0-4 windows and until, 5-6 the until doubling's ping-pong buffers, then
@@ -59,31 +62,18 @@ def _combine(out, x, is_min):
         out[k] = _op(out[k], x[k], is_min)
 
 
-@_inline
-def _halve(src, n, dst, is_min):
-    """``dst[k] = op(src[k], src[n - half + k])`` for the ``half = ceil(n / 2)`` first ``k``
-    (the halves overlap by one sample when ``n`` is odd); returns ``half``."""
-    half = (n + 1) // 2
-    a, b, out = src[:half], src[n - half : n], dst[:half]
-    for k in range(half):
-        out[k] = _op(a[k], b[k], is_min)
-    return half
-
-
 @_jit
-def _reduce(x, is_min, tmp, tmp2):
-    """Min or max of ``x`` (non-empty) by halving, ping-ponging between ``tmp`` and ``tmp2``."""
-    n = x.shape[0]
-    if n == 1:
-        return x[0]
-    n = _halve(x, n, tmp, is_min)
-    while n > 1:
-        n = _halve(tmp, n, tmp2, is_min)
-        if n > 1:
-            n = _halve(tmp2, n, tmp, is_min)
-        else:
-            return tmp2[0]
-    return tmp[0]
+def _reduce(x, is_min):
+    """Min or max of ``x`` (non-empty), NaN-propagating; one vectorised loop (the
+    `stljax.intrinsics`, which LLVM vectorises as a reduction; ``np.minimum`` it does not)."""
+    acc = x[0]
+    if is_min:
+        for k in range(1, x.shape[0]):
+            acc = minimum(acc, x[k])
+    else:
+        for k in range(1, x.shape[0]):
+            acc = maximum(acc, x[k])
+    return acc
 
 
 @_jit
@@ -129,7 +119,7 @@ def _window(x, o, lo, hi, a, b, last, is_min, tmp, tmp2):
     ident = np.inf if is_min else -np.inf
     if b < 0:  # suffix min/max to `last`
         if lo == hi:
-            o[lo] = _reduce(x[lo + a : last + 1], is_min, tmp, tmp2)
+            o[lo] = _reduce(x[lo + a : last + 1], is_min)
             return
         tmp[0] = ident
         acc = tmp[0]  # in the row dtype: a float64 accumulator would convert at every step
@@ -143,7 +133,7 @@ def _window(x, o, lo, hi, a, b, last, is_min, tmp, tmp2):
         return
     x[last + 1 : hi + b + 1] = ident
     if lo == hi:
-        o[lo] = _reduce(x[lo + a : lo + b + 1], is_min, tmp, tmp2)
+        o[lo] = _reduce(x[lo + a : lo + b + 1], is_min)
         return
     _sliding(x[lo + a : hi + b + 1], b - a + 1, is_min, o[lo : hi + 1], tmp, tmp2)
 
@@ -312,7 +302,7 @@ def _copy_column(x, c, plane):
 
 
 @_jit
-def _copy_planes(x, used, planes):
+def copy_planes(x, used, planes):
     """``planes[r] = x[:, used[r]]``: the channels the predicates read, made contiguous. Each
     common channel count gets its own copy of the loop, in which LLVM knows the stride
     (measured 1.6x faster for 4 channels)."""
@@ -327,37 +317,43 @@ def _copy_planes(x, used, planes):
 
 
 @_jit
+def execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes, work, ones):
+    """Run instruction ``k`` of a program on the current trajectory, writing ``buf[k]``."""
+    kind, lo, hi, c0, c1, a, b, aux = (ops[k, 0], ops[k, 1], ops[k, 2], ops[k, 3], ops[k, 4],
+                                       ops[k, 5], ops[k, 6], ops[k, 7])
+    o = buf[k]
+    view = o[lo : hi + 1]
+    if kind == P.FILL:
+        view[:] = np.inf if aux > 0 else -np.inf
+    elif kind == P.PRED:
+        _predicates(view, planes, lo, args[c0:c1], rows, weights, counts, bounds, aux == 0,
+                    a != 0, work[0])
+    elif kind == P.NEG:
+        x0 = buf[c0][lo : hi + 1]
+        for t in range(view.shape[0]):
+            view[t] = -x0[t]
+    elif kind == P.MIN or kind == P.MAX:
+        view[:] = buf[args[c0]][lo : hi + 1]
+        for j in range(c0 + 1, c1):
+            _combine(view, buf[args[j]][lo : hi + 1], kind == P.MIN)
+    elif kind == P.IMPLIES:
+        x0, x1 = buf[c0][lo : hi + 1], buf[c1][lo : hi + 1]
+        for t in range(view.shape[0]):
+            view[t] = np.maximum(-x0[t], x1[t])
+    elif kind == P.WMIN or kind == P.WMAX:
+        _window(buf[c0], o, lo, hi, a, b, aux, kind == P.WMIN, work[0], work[1])
+    elif kind == P.UNTIL:
+        left = ones if c0 < 0 else buf[c0]
+        _until(left, buf[c1], o, lo, hi, a, b, aux, strict, work)
+
+
+@_jit
 def _run_one(x, ops, args, rows, weights, counts, bounds, used, strict, buf, planes, work,
              ones):
     """Run the program on one ``(T, n)`` trajectory, filling ``buf`` (row k: instruction k)."""
-    _copy_planes(x, used, planes)
+    copy_planes(x, used, planes)
     for k in range(ops.shape[0]):
-        kind, lo, hi, c0, c1, a, b, aux = (ops[k, 0], ops[k, 1], ops[k, 2], ops[k, 3],
-                                           ops[k, 4], ops[k, 5], ops[k, 6], ops[k, 7])
-        o = buf[k]
-        view = o[lo : hi + 1]
-        if kind == P.FILL:
-            view[:] = np.inf if aux > 0 else -np.inf
-        elif kind == P.PRED:
-            _predicates(view, planes, lo, args[c0:c1], rows, weights, counts, bounds, aux == 0,
-                        a != 0, work[0])
-        elif kind == P.NEG:
-            x0 = buf[c0][lo : hi + 1]
-            for t in range(view.shape[0]):
-                view[t] = -x0[t]
-        elif kind == P.MIN or kind == P.MAX:
-            view[:] = buf[args[c0]][lo : hi + 1]
-            for j in range(c0 + 1, c1):
-                _combine(view, buf[args[j]][lo : hi + 1], kind == P.MIN)
-        elif kind == P.IMPLIES:
-            x0, x1 = buf[c0][lo : hi + 1], buf[c1][lo : hi + 1]
-            for t in range(view.shape[0]):
-                view[t] = np.maximum(-x0[t], x1[t])
-        elif kind == P.WMIN or kind == P.WMAX:
-            _window(buf[c0], o, lo, hi, a, b, aux, kind == P.WMIN, work[0], work[1])
-        else:  # UNTIL
-            left = ones if c0 < 0 else buf[c0]
-            _until(left, buf[c1], o, lo, hi, a, b, aux, strict, work)
+        execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes, work, ones)
 
 
 @_inline
@@ -367,6 +363,44 @@ def _has_nan(x):
     for k in range(flat.shape[0]):
         count += flat[k] != flat[k]
     return count > 0
+
+
+@_jit
+def within(x, limit_bits):
+    """Whether every sample of the trajectory ``x`` has ``|x| <= limit`` (False for NaN and
+    infinities beyond it), ``limit_bits`` being the limit's bit pattern (`limit_bits`; -1: no
+    sample passes). One vectorised pass, at the memory's speed, in integers: IEEE magnitudes
+    order as their bit patterns (NaN above infinity), and no floating-point flag of a caller
+    (``fastmath``, into which LLVM may inline this) can fold an integer comparison away."""
+    flat = x.reshape(-1)
+    ok = True
+    if flat.itemsize == 4:  # np.bitwise_and keeps int32 (`&` would widen to int64: 1.3x)
+        bits32, mask, limit32 = flat.view(np.int32), np.int32(0x7FFFFFFF), np.int32(limit_bits)
+        for k in range(bits32.shape[0]):
+            ok &= np.bitwise_and(bits32[k], mask) <= limit32
+    else:
+        bits64 = flat.view(np.int64)
+        for k in range(bits64.shape[0]):
+            ok &= (bits64[k] & 0x7FFFFFFFFFFFFFFF) <= limit_bits
+    return ok
+
+
+def limit_bits(limit: np.floating) -> int:
+    """The bit pattern that `within` compares with: of ``|limit|``, or -1 for a negative
+    ``limit`` (no sample passes)."""
+    if limit < 0:
+        return -1
+    return int(np.asarray(limit).view(np.int32 if limit.dtype.itemsize == 4 else np.int64))
+
+
+@_jit
+def work_buffers(signal, n_ops, n_used, row_length):
+    """Per-thread buffers: the program rows, the channel planes, the work rows and the
+    +inf row of an until whose left operand is never read."""
+    dtype = signal.dtype
+    return (np.empty((n_ops, row_length), dtype), np.empty((max(n_used, 1), signal.shape[1]),
+            dtype), np.empty((_WORK_ROWS, row_length), dtype),
+            np.full(row_length, np.inf, dtype))
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -384,12 +418,8 @@ def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_l
         nan_anywhere: a NaN sample anywhere makes the trajectory NaN (robustness at one time).
         out: ``(B, L)`` output, the root at the times ``out_lo ..``.
     """
-    T = signal.shape[1]
-    K, L, U = ops.shape[0], out.shape[1], max(used.shape[0], 1)
-    buf = np.empty((K, row_length), signal.dtype)
-    planes = np.empty((U, T), signal.dtype)
-    work = np.empty((_WORK_ROWS, row_length), signal.dtype)
-    ones = np.full(row_length, np.inf, signal.dtype)
+    K, L = ops.shape[0], out.shape[1]
+    buf, planes, work, ones = work_buffers(signal, K, used.shape[0], row_length)
     for i in range(signal.shape[0]):
         if nan_anywhere and _has_nan(signal[i]):
             out[i] = np.nan
@@ -399,16 +429,41 @@ def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_l
         out[i] = buf[K - 1][out_lo : out_lo + L]
 
 
+def evaluate_fused_batch(signal, ops, args, rows, weights, counts, bounds, used, row_length,
+                         out_lo, strict, limit, expressions, out, bad):
+    """`evaluate_batch` for a program with EXPR instructions, run by the generated
+    ``expressions`` of `stljax.fused` (a first-class function, so that this is compiled once);
+    a trajectory with a sample beyond the limit (`within`) is flagged in ``bad``. Not jitted
+    here: `stljax.fused` compiles it per dtype with an explicit signature. It lives in this
+    module so that numba's cache of it is invalidated with the functions it calls."""
+    K, L = ops.shape[0], out.shape[1]
+    buf, planes, work, ones = work_buffers(signal, K, used.shape[0], row_length)
+    for i in range(signal.shape[0]):
+        x = signal[i]
+        if not within(x, limit):
+            bad[i] = True
+            continue
+        copy_planes(x, used, planes)
+        for k in range(K):
+            if ops[k, 0] == P.EXPR:
+                expressions(ops[k, 3], planes, ops[k, 1], ops[k, 2], buf[k], weights, bounds)
+            else:
+                execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes,
+                        work, ones)
+        out[i] = buf[K - 1][out_lo : out_lo + L]
+
+
 # ---------------------------------------------------------------------------------------------
 # The driver
 
 
 @functools.lru_cache(maxsize=256)
-def _tables(predicates: tuple[Predicate, ...], dtype: np.dtype) -> P.PredicateTables:
+def tables(predicates: tuple[Predicate, ...], dtype: np.dtype) -> P.PredicateTables:
+    """`stljax.program.predicate_tables`, cached."""
     return P.predicate_tables(predicates, dtype)
 
 
-def _aligned_empty(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+def aligned_empty(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
     """An uninitialised C-contiguous array on a 64-byte boundary, which `jax.device_put`
     wraps without a copy on the CPU."""
     size = math.prod(shape) * dtype.itemsize
@@ -449,23 +504,28 @@ def run(
     a ``(B, T, n)`` float32/float64 batch."""
     B, T, _ = signal.shape
     prog = P.compile_program(plan, T, lo, hi, strict=strict, truncate=truncate)
-    tables = _tables(predicates, signal.dtype)
-    out = _aligned_empty((B, prog.n_out), signal.dtype)
+    tab = tables(predicates, signal.dtype)
+    out = aligned_empty((B, prog.n_out), signal.dtype)
     signal = np.ascontiguousarray(signal)
-    pieces = max(min(_threads(), B * T // _MIN_STEPS_PER_THREAD), 1)
-    cuts = [B * k // pieces for k in range(pieces + 1)]
 
-    def piece(k: int) -> None:
-        lo_k, hi_k = cuts[k], cuts[k + 1]
+    def piece(start: int, stop: int) -> None:
         evaluate_batch(
-            signal[lo_k:hi_k], prog.ops, prog.args, tables.rows, tables.weights, tables.counts,
-            tables.bounds, tables.used, prog.row_length, prog.out_lo, strict, nan_anywhere,
-            out[lo_k:hi_k],
+            signal[start:stop], prog.ops, prog.args, tab.rows, tab.weights, tab.counts,
+            tab.bounds, tab.used, prog.row_length, prog.out_lo, strict, nan_anywhere,
+            out[start:stop],
         )
 
-    if pieces == 1:
-        piece(0)
-    else:
-        for future in [_pool().submit(piece, k) for k in range(pieces)]:
-            future.result()
+    run_in_slices(B, T, piece)
     return out
+
+
+def run_in_slices(B: int, T: int, piece: Callable[[int, int], None]) -> None:
+    """``piece(start, stop)`` on one slice of the ``B`` trajectories per core (one slice for
+    small batches), on the thread pool."""
+    pieces = max(min(_threads(), B * T // _MIN_STEPS_PER_THREAD), 1)
+    cuts = [B * k // pieces for k in range(pieces + 1)]
+    if pieces == 1:
+        piece(0, B)
+        return
+    for future in [_pool().submit(piece, cuts[k], cuts[k + 1]) for k in range(pieces)]:
+        future.result()

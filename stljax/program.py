@@ -22,6 +22,8 @@ WMIN/WMAX window ``[t + a, min(t + b, aux)]`` of ``row[c0]`` (``b = -1``: unboun
          the last time the operand is evaluated, later samples count as the identity)
 UNTIL    ``row[c0] U[a, b] row[c1]`` (``c0 = -1``: a left operand that is never read, +inf);
          ``aux``: the last sample any window reads (``e_hi`` of `stljax.evaluation.until_reach`)
+EXPR     the pointwise sub-formula ``expressions[c0]`` (only with ``fuse_pointwise``: run by the
+         generated kernels of `stljax.fused`, one loop per sub-formula)
 ======== ========================================================================================
 
 Release ``l R r`` becomes ``NEG(UNTIL(NEG l, NEG r))``, its definition.
@@ -39,7 +41,7 @@ from stljax.evaluation import PlanNode
 from stljax.evaluation import until_reach
 from stljax.formula import Predicate
 
-FILL, PRED, NEG, MIN, MAX, IMPLIES, WMIN, WMAX, UNTIL = range(9)
+FILL, PRED, NEG, MIN, MAX, IMPLIES, WMIN, WMAX, UNTIL, EXPR = range(10)
 
 _UNBOUNDED = -1
 
@@ -54,6 +56,7 @@ class Program:
         row_length: samples per buffer row, ``T`` plus the padding that windows read past
             the end of their operand.
         out_lo: first evaluation time; out_hi: last.
+        expressions: the pointwise sub-formulas of the EXPR instructions.
     """
 
     ops: np.ndarray
@@ -61,6 +64,7 @@ class Program:
     row_length: int
     out_lo: int
     out_hi: int
+    expressions: tuple[PlanNode, ...] = ()
 
     @property
     def n_out(self) -> int:
@@ -106,17 +110,20 @@ def predicate_tables(predicates: Sequence[Predicate], dtype: np.dtype) -> Predic
 
 @functools.lru_cache(maxsize=256)
 def compile_program(
-    plan: PlanNode, T: int, lo: int, hi: int, *, strict: bool, truncate: bool
+    plan: PlanNode, T: int, lo: int, hi: int, *, strict: bool, truncate: bool,
+    fuse_pointwise: bool = False,
 ) -> Program:
     """The program evaluating ``plan`` at the times ``lo..hi`` of signals of ``T`` samples.
 
     ``[lo, hi]`` must lie where the root is defined (as for `stljax.evaluation._evaluate`).
+    With ``fuse_pointwise`` every maximal sub-formula without a temporal operator is one EXPR
+    instruction.
     """
-    builder = _Builder(T, strict, truncate)
+    builder = _Builder(T, strict, truncate, fuse_pointwise)
     builder.emit(plan, lo, hi)
     ops = np.asarray(builder.ops, np.int64).reshape(-1, 8)
     args = np.asarray(builder.args or [0], np.int64)
-    return Program(ops, args, T + plan.horizon + 1, lo, hi)
+    return Program(ops, args, T + plan.horizon + 1, lo, hi, tuple(builder.expressions))
 
 
 def _predicate_group(node: PlanNode) -> tuple[list[int], bool, bool] | None:
@@ -134,10 +141,11 @@ def _predicate_group(node: PlanNode) -> tuple[list[int], bool, bool] | None:
 class _Builder:
     """Emits instructions in post-order, mirroring `stljax.evaluation._Evaluator`'s ranges."""
 
-    def __init__(self, T: int, strict: bool, truncate: bool) -> None:
-        self.T, self.strict, self.truncate = T, strict, truncate
+    def __init__(self, T: int, strict: bool, truncate: bool, fuse_pointwise: bool) -> None:
+        self.T, self.strict, self.truncate, self.fuse = T, strict, truncate, fuse_pointwise
         self.ops: list[list[int]] = []
         self.args: list[int] = []
+        self.expressions: list[PlanNode] = []
 
     def last(self, node: PlanNode) -> int:
         return self.T - 1 if self.truncate else self.T - 1 - node.horizon
@@ -150,6 +158,9 @@ class _Builder:
     def emit(self, node: PlanNode, lo: int, hi: int) -> int:
         """Instructions for ``node`` on ``[lo, hi]``; returns its row."""
         kind = node.kind
+        if self.fuse and node.pointwise:
+            self.expressions.append(node)
+            return self.add(EXPR, lo, hi, len(self.expressions) - 1)
         if kind in ("true", "false"):
             return self.add(FILL, lo, hi, aux=1 if kind == "true" else -1)
         group = _predicate_group(node)
@@ -190,15 +201,21 @@ class _Builder:
         if e_hi is None:
             out = self.add(FILL, lo, hi, aux=-1)
             return self.add(NEG, lo, hi, out) if negate else out
-        right = self.emit(right_node, lo + node.start, e_hi)
-        if negate:
-            right = self.add(NEG, lo + node.start, e_hi, right)
+        right = self.negated(right_node, lo + node.start, e_hi, negate)
         left_hi = e_hi - 1 if self.strict else e_hi
         left = -1
         if left_hi >= lo:
-            left = self.emit(left_node, lo, left_hi)
-            if negate:
-                left = self.add(NEG, lo, left_hi, left)
+            left = self.negated(left_node, lo, left_hi, negate)
         end = _UNBOUNDED if node.end is None else node.end
         out = self.add(UNTIL, lo, hi, left, right, node.start, end, e_hi)
         return self.add(NEG, lo, hi, out) if negate else out
+
+    def negated(self, node: PlanNode, lo: int, hi: int, negate: bool) -> int:
+        """``node`` (negated when ``negate``) on ``[lo, hi]``; a pointwise one stays one EXPR
+        when fusing."""
+        if not negate:
+            return self.emit(node, lo, hi)
+        if self.fuse and node.pointwise:
+            return self.emit(PlanNode("not", (node,), horizon=node.horizon, reads=node.reads),
+                             lo, hi)
+        return self.add(NEG, lo, hi, self.emit(node, lo, hi))

@@ -35,14 +35,15 @@ samples follow IEEE arithmetic. XLA:CPU's YNNPACK fusions drop NaN in min/max re
 (jaxlib 0.10), so the kernels are compiled without them (`_XLA_OPTIONS`), and reductions are
 written as halving trees of elementwise min/max (`stljax.windows.reduce`).
 
-Engines. ``engine="jax"`` runs the jitted kernels below; ``engine="native"`` runs the same
-plan, with the same time ranges and NaN rules, as compiled CPU loops (`stljax.program`,
-`stljax.native`). Measured on N = 100 000 x T = 1 000 float32 (`benchmarks/bench_robustness.py`,
-one run): traces 2.9x (nav spec) and 1.8x (nested until) faster than XLA:CPU; at one time
-step no faster (nav 0.22 s vs 0.16 s, until 0.27 s vs 0.29 s): there XLA fuses the reduction
-with the predicates in one pass, and the native loops go through a row per operator. So
-``engine="auto"`` (the default) runs `robustness_trace` natively for concrete float32/float64
-CPU arrays of at least `AUTO_NATIVE_MIN_STEPS` trajectory-steps and `robustness` on JAX.
+Engines. ``engine="jax"`` runs the jitted kernels below. The CPU engines run the same plan,
+with the same time ranges and NaN rules, as compiled loops: ``engine="native"`` interprets it
+(`stljax.program`, `stljax.native`: one kernel for every formula, compiled once per dtype), and
+``engine="fused"`` generates code per formula structure (`stljax.codegen`, `stljax.fused`: each
+pointwise sub-formula one loop, and robustness at one time of a flat formula one kernel;
+0.2-1 s to compile a new structure once, then cached on disk). ``engine="auto"`` (the default)
+takes the fastest as measured (`benchmarks/bench_robustness.py`, README): the fused engine for
+concrete float32/float64 CPU arrays of at least `AUTO_FUSED_MIN_STEPS` trajectory-steps, the
+native engine for traces of at least `AUTO_NATIVE_MIN_STEPS`, JAX otherwise.
 
 How the JAX kernels are fast (DESIGN.md, "Exact kernels"):
 
@@ -84,10 +85,12 @@ from __future__ import annotations
 
 import collections
 import functools
+import importlib
 import math
 import numbers
 from collections.abc import Callable
 from collections.abc import Sequence
+from types import ModuleType
 from typing import Literal
 
 import jax
@@ -106,21 +109,27 @@ from stljax.types import Robustness
 from stljax.types import Trace
 
 UntilConvention = Literal["inclusive", "strict"]
-Engine = Literal["auto", "jax", "native"]
+Engine = Literal["auto", "jax", "native", "fused"]
 
 #: The two until conventions: ``left`` holds on ``[t, t']`` or on ``[t, t'-1]``.
 UNTIL_CONVENTIONS: tuple[str, ...] = ("inclusive", "strict")
 
 #: The engines of `robustness` and `robustness_trace`: ``"jax"`` (the jitted XLA kernels),
-#: ``"native"`` (`stljax.native`, compiled CPU loops, same values) and ``"auto"`` (the faster
-#: one as measured, module doc: native for traces of concrete float32/float64 CPU arrays of at
-#: least `AUTO_NATIVE_MIN_STEPS` trajectory-steps, JAX otherwise).
-ENGINES: tuple[str, ...] = ("auto", "jax", "native")
+#: ``"native"`` (`stljax.native`, compiled CPU loops, same values), ``"fused"``
+#: (`stljax.fused`, CPU code generated per formula structure, same values) and ``"auto"`` (the
+#: fastest as measured, module doc).
+ENGINES: tuple[str, ...] = ("auto", "jax", "native", "fused")
 
-#: Below this many trajectory-steps ``engine="auto"`` keeps the JAX kernels: their per-call
-#: cost is small there too, and the native engine's first use on a machine compiles it (about
-#: 10 s per dtype, then cached on disk), which a planner's one-trajectory check should not pay.
+#: Below this many trajectory-steps ``engine="auto"`` keeps the JAX kernels for traces: their
+#: per-call cost is small there too, and the native engine's first use on a machine compiles it
+#: (about 10 s per dtype, then cached on disk), which a planner's one-trajectory check should
+#: not pay.
 AUTO_NATIVE_MIN_STEPS = 2**15
+
+#: From this many trajectory-steps ``engine="auto"`` runs the fused engine, for traces and at
+#: one time: there its run time is well above a new structure's compile time, which it pays
+#: once per machine (numba's disk cache), as JAX pays its own jit once per process.
+AUTO_FUSED_MIN_STEPS = 2**20
 
 #: How many times each jitted entry point was traced (a Python-side counter, for tests).
 _TRACE_COUNTS: collections.Counter[str] = collections.Counter()
@@ -284,22 +293,25 @@ def _check_engine(engine: object) -> str:
     return str(engine)
 
 
-def _native_signal(signal: ArrayLike, engine: str, *, auto_native: bool) -> np.ndarray | None:
-    """The signal as a NumPy float32/float64 array when the native engine runs it, else None.
+def _cpu_engine(
+    signal: ArrayLike, engine: str, *, trace: bool
+) -> tuple[np.ndarray, ModuleType] | None:
+    """The signal as a NumPy float32/float64 array and the CPU engine module that runs it, or
+    None for the JAX kernels.
 
-    ``"auto"`` picks the native engine where ``auto_native`` (the entry point it is faster
-    for) for concrete arrays on the CPU whose dtype it runs (float32/float64 once integers
-    become the default float, as in the JAX kernels) with at least `AUTO_NATIVE_MIN_STEPS`
-    trajectory-steps; ``"native"`` insists and says why it cannot.
+    ``"auto"`` takes a CPU engine for concrete arrays on the CPU whose dtype it runs
+    (float32/float64 once integers become the default float, as in the JAX kernels): the fused
+    engine from `AUTO_FUSED_MIN_STEPS` trajectory-steps, the native engine for traces from
+    `AUTO_NATIVE_MIN_STEPS`. ``"native"`` and ``"fused"`` insist and say why they cannot.
     """
-    if engine == "jax" or (engine == "auto" and not auto_native):
+    if engine == "jax":
         return None
     reason = None
     if isinstance(signal, jax.core.Tracer):
         reason = "the signal is traced (inside jax.jit, vmap or grad use robustness_fn)"
     elif isinstance(signal, jax.Array) and any(d.platform != "cpu" for d in signal.devices()):
         reason = f"the signal lives on {signal.devices()}, not the CPU"
-    elif not _native_available():
+    elif not _cpu_engines_available():
         reason = "numba cannot be imported"
     if reason is None:
         try:
@@ -308,30 +320,37 @@ def _native_signal(signal: ArrayLike, engine: str, *, auto_native: bool) -> np.n
             raise SignalError(f"signal is not a numeric array: {exc}") from None
         host = host.astype(_float_dtype(host.dtype), copy=False)
         if host.dtype.kind == "f" and host.dtype.itemsize in (4, 8):
-            steps = math.prod(host.shape[:-1]) if host.ndim >= 2 else 0
-            if engine == "auto" and steps < AUTO_NATIVE_MIN_STEPS:
-                return None
-            return host.astype(jax.dtypes.canonicalize_dtype(host.dtype), copy=False)
+            if engine == "auto":
+                steps = math.prod(host.shape[:-1]) if host.ndim >= 2 else 0
+                if steps >= AUTO_FUSED_MIN_STEPS:
+                    engine = "fused"
+                elif trace and steps >= AUTO_NATIVE_MIN_STEPS:
+                    engine = "native"
+                else:
+                    return None
+            host = host.astype(jax.dtypes.canonicalize_dtype(host.dtype), copy=False)
+            return host, importlib.import_module(f"stljax.{engine}")
         reason = f"it runs float32/float64 signals, not {host.dtype}"
-    if engine == "native":
-        raise SignalError(f"engine='native' cannot run this signal: {reason}")
+    if engine != "auto":
+        raise SignalError(f"engine={engine!r} cannot run this signal: {reason}")
     return None
 
 
 @functools.cache
-def _native_available() -> bool:
-    """Whether the native engine (numba) can be imported here."""
+def _cpu_engines_available() -> bool:
+    """Whether the CPU engines (numba) can be imported here."""
     try:
+        import stljax.fused  # noqa: F401
         import stljax.native  # noqa: F401
     except ImportError:
         return False
     return True
 
 
-def _prepare_native(
+def _prepare_cpu(
     formula: Formula, host: np.ndarray, until: object
 ) -> tuple[PlanNode, tuple[Predicate, ...], bool]:
-    """`_prepare` for the native engine: the plan, its predicates and the until convention,
+    """`_prepare` for the CPU engines: the plan, its predicates and the until convention,
     after checking the signal's shape (the predicates' numbers go in `stljax.native`)."""
     strict = _check_until(until)
     plan, preds = build_plan(formula)
@@ -339,7 +358,8 @@ def _prepare_native(
     return plan, preds, strict
 
 
-def _native(
+def _run_cpu(
+    engine: ModuleType,
     plan: PlanNode,
     preds: tuple[Predicate, ...],
     host: np.ndarray,
@@ -350,11 +370,9 @@ def _native(
     truncate: bool,
     nan_anywhere: bool,
 ) -> jax.Array:
-    """``(..., hi - lo + 1)`` robustness from the native engine, as a JAX array (no copy)."""
-    from stljax import native
-
+    """``(..., hi - lo + 1)`` robustness from a CPU engine, as a JAX array (no copy)."""
     flat = _flatten_batch(host)
-    out = native.run(plan, preds, flat, lo, hi, strict=strict, truncate=truncate,
+    out = engine.run(plan, preds, flat, lo, hi, strict=strict, truncate=truncate,
                      nan_anywhere=nan_anywhere)
     return jax.device_put(out.reshape(host.shape[:-2] + (hi - lo + 1,)))
 
@@ -392,8 +410,8 @@ def robustness(
         until: ``"inclusive"`` (left holds on ``[t, t']``, the default) or ``"strict"``
             (left holds on ``[t, t'-1]``, as rtamt and stlpy); release follows the same.
         truncate: use the truncated semantics (module doc) instead of requiring the horizon.
-        engine: ``"auto"`` (default), ``"jax"`` or ``"native"`` (`ENGINES`); the values are
-            the same.
+        engine: ``"auto"`` (default), ``"jax"``, ``"native"`` or ``"fused"`` (`ENGINES`,
+            module doc); the values are the same.
 
     Returns:
         ``(...)`` robustness, one value per trajectory, in the signal dtype; NaN for a
@@ -411,13 +429,14 @@ def robustness(
     >>> float(robustness(spec, np.array([[0.0], [1.0], [0.25]])))
     0.5
     """
-    host = _native_signal(signal, _check_engine(engine), auto_native=False)
-    if host is not None:
-        plan, preds, strict = _prepare_native(formula, host, until)
+    cpu = _cpu_engine(signal, _check_engine(engine), trace=False)
+    if cpu is not None:
+        host, module = cpu
+        plan, preds, strict = _prepare_cpu(formula, host, until)
         t = _check_time(t)
         _check_time_range(t, host.shape[-2], plan, truncate)
-        out = _native(plan, preds, host, t, t, strict=strict, truncate=bool(truncate),
-                      nan_anywhere=True)
+        out = _run_cpu(module, plan, preds, host, t, t, strict=strict, truncate=bool(truncate),
+                       nan_anywhere=True)
         return out.reshape(host.shape[:-2])
     plan, x, weights, bounds, strict = _prepare(formula, signal, until)
     t = _check_time(t)
@@ -442,7 +461,7 @@ def robustness_trace(
         signal: ``(..., T, n)`` array (see `robustness`).
         until: ``"inclusive"`` or ``"strict"`` (see `robustness`).
         truncate: use the truncated semantics: one value per sample.
-        engine: ``"auto"`` (default), ``"jax"`` or ``"native"`` (`ENGINES`).
+        engine: ``"auto"`` (default), ``"jax"``, ``"native"`` or ``"fused"`` (`ENGINES`).
 
     Returns:
         ``(..., T - horizon(formula))`` trace (``(..., T)`` with ``truncate``); entry ``i``
@@ -454,12 +473,13 @@ def robustness_trace(
         ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`, or ``engine`` not one of
             `ENGINES`.
     """
-    host = _native_signal(signal, _check_engine(engine), auto_native=True)
-    if host is not None:
-        plan, preds, strict = _prepare_native(formula, host, until)
+    cpu = _cpu_engine(signal, _check_engine(engine), trace=True)
+    if cpu is not None:
+        host, module = cpu
+        plan, preds, strict = _prepare_cpu(formula, host, until)
         hi = _check_trace_length(host.shape[-2], plan, truncate)
-        return _native(plan, preds, host, 0, hi, strict=strict, truncate=bool(truncate),
-                       nan_anywhere=False)
+        return _run_cpu(module, plan, preds, host, 0, hi, strict=strict,
+                        truncate=bool(truncate), nan_anywhere=False)
     plan, x, weights, bounds, strict = _prepare(formula, signal, until)
     _check_trace_length(x.shape[-2], plan, truncate)
     return _jitted("robustness_trace")(

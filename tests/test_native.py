@@ -151,7 +151,8 @@ def test_auto_runs_native_for_large_traces_on_the_cpu(monkeypatch):
 
 def test_engine_errors():
     spec = pred(0)
-    with pytest.raises(ValueError, match=r"engine must be one of \('auto', 'jax', 'native'\)"):
+    with pytest.raises(ValueError,
+                       match=r"engine must be one of \('auto', 'jax', 'native', 'fused'\)"):
         robustness(spec, np.zeros((2, 1)), engine="numba")
     with pytest.raises(SignalError, match=r"engine='native' cannot run this signal: .*float16"):
         robustness_trace(spec, np.zeros((2, 1), np.float16), engine="native")

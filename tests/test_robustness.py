@@ -45,7 +45,7 @@ robustness_module = importlib.import_module("stljax.robustness")
 INF = math.inf
 
 
-@pytest.fixture(scope="module", params=["jax", "native"], autouse=True)
+@pytest.fixture(scope="module", params=["jax", "native", "fused"], autouse=True)
 def engine(request):
     """Run the module's tests with ``engine=request.param`` (module scope: hypothesis)."""
     names = {"robustness": robustness_module.robustness,

@@ -1,0 +1,260 @@
+"""The fused engine (`stljax.fused`, `stljax.codegen`) against the JAX kernels.
+
+`test_robustness.py` runs every reference test under this engine too; here it is compared value
+for value with the JAX kernels on random formulas and signals with NaN, infinite and huge
+samples (which take the exact path of the native engine), on the flat kernels and the
+interpreter, and the code generation, its cache and the engine choice are checked.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import jax
+import numpy as np
+import pytest
+from helpers import UNTIL_CONVENTIONS
+from helpers import assert_close
+from helpers import formulas
+from hypothesis import HealthCheck
+from hypothesis import given
+from hypothesis import settings
+from hypothesis import strategies as st
+
+from stljax import codegen
+from stljax import fused
+from stljax import native
+from stljax import program
+from stljax.errors import SignalError
+from stljax.evaluation import build_plan
+from stljax.formula import Predicate
+from stljax.formula import Release
+from stljax.formula import TrueF
+from stljax.formula import always
+from stljax.formula import eventually
+from stljax.formula import until
+from stljax.horizon import horizon
+from stljax.regions import Polytope
+from stljax.robustness import AUTO_FUSED_MIN_STEPS
+from stljax.robustness import ENGINES
+from stljax.robustness import robustness
+from stljax.robustness import robustness_trace
+
+robustness_module = importlib.import_module("stljax.robustness")
+
+
+def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicate:
+    return Predicate((channel,), (coefficient,), bound)
+
+
+def _both(entry, formula, signal, **options):
+    """The JAX kernels' and the fused engine's results of ``entry`` as NumPy arrays."""
+    jax_out = np.asarray(entry(formula, signal, engine="jax", **options))
+    fused_out = entry(formula, signal, engine="fused", **options)
+    assert isinstance(fused_out, jax.Array)
+    assert fused_out.dtype == jax_out.dtype and fused_out.shape == jax_out.shape
+    return jax_out, np.asarray(fused_out)
+
+
+def _assert_same(jax_out: np.ndarray, fused_out: np.ndarray) -> None:
+    """NaN and infinities exactly where the JAX kernels have them, numbers within the
+    tolerance policy (XLA's rewrites move the last bits where a predicate cancels)."""
+    np.testing.assert_array_equal(np.isnan(fused_out), np.isnan(jax_out))
+    finite = np.isfinite(jax_out)
+    np.testing.assert_array_equal(fused_out[~finite], jax_out[~finite])
+    assert_close(fused_out[finite], jax_out[finite], jax_out.dtype)
+
+
+def _signal(rng, shape, dtype, specials: bool):
+    x = np.round(rng.normal(size=shape), 1).astype(dtype)  # ties on purpose
+    if specials:
+        flat = x.reshape(-1)
+        picks = rng.integers(0, flat.size, size=3)
+        huge = np.finfo(dtype).max / 3  # beyond the fast path's limit, still finite
+        flat[picks] = rng.choice([np.nan, np.inf, -np.inf, huge, -huge], size=3)
+    return x
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    formula=formulas(n_channels=3, max_leaves=10, max_end=6),
+    extra=st.integers(0, 5),
+    t=st.integers(0, 3),
+    seed=st.integers(0, 2**32 - 1),
+    until_convention=st.sampled_from(UNTIL_CONVENTIONS),
+    truncate=st.booleans(),
+    specials=st.booleans(),
+    dtype=st.sampled_from([np.float64, np.float32]),
+)
+def test_same_values_as_the_jax_kernels(
+    formula, extra, t, seed, until_convention, truncate, specials, dtype
+):
+    rng = np.random.default_rng(seed)
+    length = t + horizon(formula) + 1 + extra
+    if truncate:
+        length = t + 1 + int(rng.integers(0, horizon(formula) + 2))
+    signal = _signal(rng, (4, length, 3), dtype, specials)
+    options = {"until": until_convention, "truncate": truncate}
+    _assert_same(*_both(robustness_trace, formula, signal, **options))
+    _assert_same(*_both(robustness, formula, signal, t=t, **options))
+
+
+FLAT = [
+    always(pred(0), 3, 80) & eventually(pred(1, -1.0, 0.5), 2, 40),
+    always(pred(0)) | ~eventually(pred(1), 0, 5),
+    until(pred(0, 1.0, -1.0), pred(1), 2, 75),
+    until(pred(0, 1.0, -1.0), pred(1) & pred(0, -1.0, -2.0), 0, None),
+    Release(pred(1), pred(0, 1.0, -0.5), 0, 66),
+    pred(0).implies(eventually(pred(1), 1, 9)),
+]
+NESTED = [
+    eventually(always(pred(0), 0, 65) | pred(1), 5, 70),
+    always(until(pred(0), pred(1), 0, 20), 0, 30),
+]
+
+
+@pytest.mark.parametrize("formula", FLAT + NESTED, ids=str)
+@pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
+@pytest.mark.parametrize("truncate", [False, True])
+def test_flat_kernels_and_the_interpreter_match(formula, until_convention, truncate):
+    rng = np.random.default_rng(len(str(formula)))
+    signal = _signal(rng, (4, horizon(formula) + 150, 2), np.float64, False)
+    options = {"until": until_convention, "truncate": truncate}
+    _assert_same(*_both(robustness_trace, formula, signal, **options))
+    for t in (0, 7):
+        _assert_same(*_both(robustness, formula, signal, t=t, **options))
+
+
+def _program(formula, T, lo, hi):
+    plan, _ = build_plan(formula)
+    return program.compile_program(plan, T, lo, hi, strict=False, truncate=False,
+                                   fuse_pointwise=True)
+
+
+def test_flat_programs_are_recognised():
+    for formula in FLAT:
+        T = horizon(formula) + 20
+        assert codegen.is_flat(_program(formula, T, 0, 0)), formula
+        assert not codegen.is_flat(_program(formula, T, 0, 5)), formula  # a trace
+    for formula in NESTED:
+        assert not codegen.is_flat(_program(formula, horizon(formula) + 20, 0, 0)), formula
+    prog = _program(always(pred(0) & pred(1), 0, 3), 10, 0, 0)
+    assert prog.ops[:, 0].tolist() == [program.EXPR, program.WMIN]  # the and is one EXPR
+
+
+def test_region_specs_on_a_batch_in_float32():
+    obstacle = Polytope.from_box([-0.3, -0.3], [0.2, 0.2])
+    goal = Polytope.from_vertices([(0.5, 0.5), (0.9, 0.6), (0.7, 0.95)])  # 2-channel rows
+    spec = always(obstacle.outside((0, 1))) & eventually(goal.inside((0, 1)), 50, 80)
+    signal = np.random.default_rng(3).uniform(-1, 1, (64, 200, 4)).astype(np.float32)
+    signal[5, 17, 3] = np.nan  # a channel no predicate reads
+    signal[9, 60, 0] = np.inf
+    jax_rho, fused_rho = _both(robustness, spec, signal)
+    _assert_same(jax_rho, fused_rho)
+    assert np.isnan(fused_rho[5]) and np.isnan(fused_rho).sum() == 1
+    _assert_same(*_both(robustness_trace, spec, signal))
+    # on finite samples the same bits as the native engine (up to the sign of a zero)
+    native_rho = np.asarray(robustness(spec, signal, engine="native"))
+    np.testing.assert_array_equal(fused_rho, native_rho)
+
+
+def test_the_source_depends_on_the_structure_only():
+    def source(formula, T, t):
+        plan, preds = build_plan(formula)
+        prog = program.compile_program(plan, T, t, t, strict=False, truncate=False,
+                                       fuse_pointwise=True)
+        return codegen.flat_source(codegen.structure(prog), [p.channels for p in preds],
+                                   "float64")
+
+    base = source(always(pred(0, 1.0, 0.3), 0, 5) & eventually(pred(1), 2, 4), 30, 0)
+    # other numbers, windows, signal length and time: the same kernel
+    assert source(always(pred(0, -2.0, 1.0), 3, 9) & eventually(pred(1, 0.5), 0, 8), 60, 4) \
+        == base
+    assert source(always(pred(1, 1.0, 0.3), 0, 5) & eventually(pred(1), 2, 4), 30, 0) != base
+    assert source(eventually(pred(0, 1.0, 0.3), 0, 5) & eventually(pred(1), 2, 4), 30, 0) \
+        != base
+
+
+def test_kernels_are_written_to_the_cache_directory(monkeypatch, tmp_path):
+    monkeypatch.setenv(fused.CACHE_ENV, str(tmp_path))
+    assert fused.cache_directory() == tmp_path
+    spec = always(pred(0, 1.0, 0.125), 0, 3)
+    source = codegen.flat_source(codegen.structure(_program(spec, 9, 0, 0)), [(0,)], "float32")
+    path = fused._write("stljax_fused_test.py", source)
+    assert path.parent == tmp_path and path.read_text() == source
+    stamp = path.stat().st_mtime_ns
+    assert fused._write("stljax_fused_test.py", source) == path  # left alone: numba's cache
+    assert path.stat().st_mtime_ns == stamp
+    # an unwritable directory falls back to a private temporary one
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv(fused.CACHE_ENV, str(blocker / "sub"))
+    elsewhere = fused._write("stljax_fused_test.py", source)
+    assert elsewhere.read_text() == source and blocker not in elsewhere.parents
+    monkeypatch.delenv(fused.CACHE_ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert fused.cache_directory() == tmp_path / "xdg" / "stlkit" / "fused"
+
+
+def test_fast_limit_leaves_no_room_for_overflow():
+    tables = native.tables((Predicate((0, 1), (1.0, -2.0), 3.0),), np.dtype(np.float32))
+    limit = fused.fast_limit(tables, np.dtype(np.float32))
+    assert limit.dtype == np.float32
+    top = float(np.finfo(np.float32).max) / 2
+    assert 3 * float(limit) + 3 <= top and 3 * float(np.nextafter(limit, np.inf)) + 3 > top
+    huge_bound = native.tables((Predicate((0,), (1.0,), 3e38),), np.dtype(np.float32))
+    assert fused.fast_limit(huge_bound, np.dtype(np.float32)) == -1
+    tiny = native.tables((Predicate((0,), (1e-300,), 0.0),), np.dtype(np.float64))
+    assert fused.fast_limit(tiny, np.dtype(np.float64)) == np.finfo(np.float64).max / 2
+    # a huge sample takes the exact path: the sum overflows as in the JAX kernels
+    spec = always(Predicate((0, 1), (1.0, 1.0), 0.0), 0, 2)
+    signal = np.array([[[3e38, 3e38]] * 3, [[1.0, 2.0]] * 3], np.float32)
+    _assert_same(*_both(robustness, spec, signal))
+    assert np.isinf(np.asarray(robustness(spec, signal, engine="fused"))[0])
+
+
+_run = fused.run
+
+
+def test_auto_runs_fused_for_large_batches(monkeypatch):
+    spec = eventually(pred(0), 0, 2)
+    T = 4
+    big = np.tile(np.arange(T, dtype=float)[:, None], (AUTO_FUSED_MIN_STEPS // T, 1, 1))
+    calls = []
+    monkeypatch.setattr(fused, "run", lambda *a, **k: calls.append(1) or _run(*a, **k))
+    assert (np.asarray(robustness(spec, big)) == 2.0).all()
+    assert (np.asarray(robustness_trace(spec, big)) == [2.0, 3.0]).all()
+    assert len(calls) == 2
+    np.testing.assert_array_equal(np.asarray(robustness(spec, big[:2])), [2.0, 2.0])  # JAX
+    assert len(calls) == 2
+    assert "fused" in ENGINES
+
+
+def test_engine_errors():
+    spec = always(pred(0), 0, 1)
+    with pytest.raises(SignalError, match=r"engine='fused' cannot run this signal: .*float16"):
+        robustness(spec, np.zeros((2, 1), np.float16), engine="fused")
+    with pytest.raises(SignalError, match=r"engine='fused' .*traced .*use robustness_fn"):
+        jax.jit(lambda s: robustness_trace(spec, s, engine="fused"))(np.zeros((2, 1)))
+
+
+def test_empty_batches_and_formulas_without_predicates():
+    spec = always(pred(0), 0, 2)
+    assert robustness(spec, np.zeros((0, 9, 1)), engine="fused").shape == (0,)
+    assert robustness_trace(spec, np.zeros((2, 0, 9, 1)), engine="fused").shape == (2, 0, 7)
+    signal = np.zeros((3, 5, 1))
+    assert (np.asarray(robustness(always(TrueF(), 0, 2), signal, engine="fused")) == np.inf).all()
+    out = np.asarray(robustness_trace(~TrueF() | eventually(TrueF(), 0, 1), signal,
+                                      engine="fused"))
+    assert out.shape == (3, 4) and (out == np.inf).all()
+
+
+def test_generated_files_are_importable_by_name():
+    # numba's cache finds a cached function's module by its name on loading
+    spec = always(pred(0, 1.0, 0.5), 0, 1) | pred(0)
+    signal = np.zeros((2, 4, 1))
+    robustness(spec, signal, engine="fused")
+    names = [name for name in sys.modules if name.startswith("stljax_fused_")]
+    assert names and all(os.path.exists(sys.modules[name].__file__) for name in names)
