@@ -15,7 +15,7 @@ the kernels read from the program's instruction array at run time:
 
 Every predicate is written ``(x_c0 * w0 + x_c1 * w1 ...) - b``, summed in channel order as the
 other engines do. The functions are compiled with ``fastmath={"nnan", "nsz"}``: the caller runs
-them only on trajectories whose samples passed `stljax.native.within`.
+them only on trajectories whose samples passed the range check (`stljax.native.within`).
 """
 
 from __future__ import annotations
@@ -51,8 +51,8 @@ import numpy as np
 
 from stljax.intrinsics import maximum
 from stljax.intrinsics import minimum
-from stljax.native import copy_planes
-from stljax.native import within
+from stljax.native import copy_checked
+from stljax.native import samples_read
 
 INF = np.{dtype}(np.inf)
 
@@ -60,13 +60,12 @@ INF = np.{dtype}(np.inf)
 @{jit}
 def kernel(signal, ops, weights, bounds, used, strict, limit, out, bad):
     planes = np.empty((max(used.shape[0], 1), signal.shape[1]), signal.dtype)
+    steps = samples_read(ops)
 {loads}
     for i in range(signal.shape[0]):
-        x = signal[i]
-        if not within(x, limit):
+        if not copy_checked(signal[i], used, planes, steps, limit):
             bad[i] = True
             continue
-        copy_planes(x, used, planes)
 {steps}
         out[i, 0] = v{root}
 '''

@@ -31,6 +31,7 @@ import numba
 import numpy as np
 
 from stljax import program as P
+from stljax.deinterleave import copy_four
 from stljax.evaluation import PlanNode
 from stljax.formula import Predicate
 from stljax.intrinsics import maximum
@@ -296,8 +297,8 @@ def _predicates(o, planes, lo, group, rows, weights, counts, bounds, is_min, neg
 
 
 @_inline
-def _copy_column(x, c, plane):
-    for t in range(x.shape[0]):
+def _copy_column(x, c, plane, first):
+    for t in range(first, x.shape[0]):
         plane[t] = x[t, c]
 
 
@@ -309,11 +310,42 @@ def copy_planes(x, used, planes):
     n = x.shape[1]
     for r in range(used.shape[0]):
         if n == 4:
-            _copy_column(x, used[r], planes[r])
+            _copy_column(x, used[r], planes[r], 0)
         elif n == 2:
-            _copy_column(x, used[r], planes[r])
+            _copy_column(x, used[r], planes[r], 0)
         else:
-            _copy_column(x, used[r], planes[r])
+            _copy_column(x, used[r], planes[r], 0)
+
+
+@_jit
+def copy_checked(x, used, planes, steps, limit_bits):
+    """`copy_planes` of the first ``steps`` samples and `within` of all: whether every sample
+    of ``x`` passes the range check. Four float32 channels are copied by the vector
+    transpose of `stljax.deinterleave`, which checks the samples it loads on the way."""
+    first, ok = 0, True
+    if x.shape[1] == 4:
+        rows = [-1, -1, -1, -1]
+        for r in range(used.shape[0]):
+            rows[used[r]] = r
+        first, ok = copy_four(x[:steps], planes, (rows[0], rows[1], rows[2], rows[3]),
+                              limit_bits)
+    if not (ok and within(x[first:], limit_bits)):
+        return False
+    for r in range(used.shape[0]):
+        _copy_column(x[:steps], used[r], planes[r], first)
+    return True
+
+
+@_jit
+def samples_read(ops):
+    """How many leading samples of a trajectory the program reads: one past the last time of
+    its predicate (PRED, EXPR) instructions. Only those are copied into the planes (the
+    nested until of the benchmarks reads 131 of 1 000)."""
+    steps = 0
+    for k in range(ops.shape[0]):
+        if ops[k, 0] == P.PRED or ops[k, 0] == P.EXPR:
+            steps = max(steps, ops[k, 2] + 1)
+    return steps
 
 
 @_jit
@@ -350,7 +382,8 @@ def execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes, wo
 @_jit
 def _run_one(x, ops, args, rows, weights, counts, bounds, used, strict, buf, planes, work,
              ones):
-    """Run the program on one ``(T, n)`` trajectory, filling ``buf`` (row k: instruction k)."""
+    """Run the program on one ``(T, n)`` trajectory (its first `samples_read` samples, the
+    ones the program reads), filling ``buf`` (row k: instruction k)."""
     copy_planes(x, used, planes)
     for k in range(ops.shape[0]):
         execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes, work, ones)
@@ -418,14 +451,14 @@ def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_l
         nan_anywhere: a NaN sample anywhere makes the trajectory NaN (robustness at one time).
         out: ``(B, L)`` output, the root at the times ``out_lo ..``.
     """
-    K, L = ops.shape[0], out.shape[1]
+    K, L, steps = ops.shape[0], out.shape[1], samples_read(ops)
     buf, planes, work, ones = work_buffers(signal, K, used.shape[0], row_length)
     for i in range(signal.shape[0]):
         if nan_anywhere and _has_nan(signal[i]):
             out[i] = np.nan
             continue
-        _run_one(signal[i], ops, args, rows, weights, counts, bounds, used, strict, buf, planes,
-                 work, ones)
+        _run_one(signal[i][:steps], ops, args, rows, weights, counts, bounds, used, strict, buf,
+                 planes, work, ones)
         out[i] = buf[K - 1][out_lo : out_lo + L]
 
 
@@ -436,14 +469,12 @@ def evaluate_fused_batch(signal, ops, args, rows, weights, counts, bounds, used,
     a trajectory with a sample beyond the limit (`within`) is flagged in ``bad``. Not jitted
     here: `stljax.fused` compiles it per dtype with an explicit signature. It lives in this
     module so that numba's cache of it is invalidated with the functions it calls."""
-    K, L = ops.shape[0], out.shape[1]
+    K, L, steps = ops.shape[0], out.shape[1], samples_read(ops)
     buf, planes, work, ones = work_buffers(signal, K, used.shape[0], row_length)
     for i in range(signal.shape[0]):
-        x = signal[i]
-        if not within(x, limit):
+        if not copy_checked(signal[i], used, planes, steps, limit):
             bad[i] = True
             continue
-        copy_planes(x, used, planes)
         for k in range(K):
             if ops[k, 0] == P.EXPR:
                 expressions(ops[k, 3], planes, ops[k, 1], ops[k, 2], buf[k], weights, bounds)

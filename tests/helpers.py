@@ -352,3 +352,39 @@ def double_integrator_toml(
         "[planner]", f"rho_min = {rho_min}",
     ]
     return "\n".join(lines) + "\n"
+
+
+def engine_outputs(entry, formula, signal, *, engine: str, **options):
+    """``entry``'s results (`robustness` or `robustness_trace`) from the JAX kernels and from
+    the CPU ``engine``, as NumPy arrays; the CPU engines return JAX arrays of the same dtype
+    and shape."""
+    import jax  # here: most tests that import helpers do not need it
+
+    jax_out = np.asarray(entry(formula, signal, engine="jax", **options))
+    cpu_out = entry(formula, signal, engine=engine, **options)
+    assert isinstance(cpu_out, jax.Array)
+    assert cpu_out.dtype == jax_out.dtype and cpu_out.shape == jax_out.shape
+    return jax_out, np.asarray(cpu_out)
+
+
+def assert_same_values(jax_out: np.ndarray, cpu_out: np.ndarray) -> None:
+    """NaN and infinities exactly where the JAX kernels have them; numbers within the
+    tolerance policy (XLA's algebraic rewrites, e.g. of negations around a sum, move the last
+    bits where a predicate cancels)."""
+    np.testing.assert_array_equal(np.isnan(cpu_out), np.isnan(jax_out))
+    finite = np.isfinite(jax_out)
+    np.testing.assert_array_equal(cpu_out[~finite], jax_out[~finite])
+    assert_close(cpu_out[finite], jax_out[finite], jax_out.dtype)
+
+
+def special_signal(rng: np.random.Generator, shape, dtype, specials: bool) -> np.ndarray:
+    """Samples rounded to 0.1 (ties on purpose); with ``specials`` three of them NaN or +-inf
+    (which also take the fused engine's exact path). Not huge finite samples: where a
+    predicate's sum overflows, XLA's contractions and the CPU engines' plain sums may round
+    to ``max`` and to ``inf`` (test_fused.py checks that path on its own)."""
+    x = np.round(rng.normal(size=shape), 1).astype(dtype)
+    if specials:
+        flat = x.reshape(-1)
+        picks = rng.integers(0, flat.size, size=3)
+        flat[picks] = rng.choice([np.nan, np.inf, -np.inf], size=3)
+    return x

@@ -1,27 +1,21 @@
-"""The fused engine (`stljax.fused`, `stljax.codegen`) against the JAX kernels.
+"""The fused engine (`stljax.fused`, `stljax.codegen`): its flat kernels, code generation, cache,
+fast-path limit, channel copy and engine choice.
 
-`test_robustness.py` runs every reference test under this engine too; here it is compared value
-for value with the JAX kernels on random formulas and signals with NaN, infinite and huge
-samples (which take the exact path of the native engine), on the flat kernels and the
-interpreter, and the code generation, its cache and the engine choice are checked.
+`test_robustness.py` runs every reference test under this engine too, and `test_native.py`
+compares it value for value with the JAX kernels on random formulas and signals with NaN,
+infinite and huge samples (which take the native engine's exact path).
 """
 
 from __future__ import annotations
 
-import importlib
 import os
 import sys
 
 import jax
 import numpy as np
 import pytest
-from helpers import UNTIL_CONVENTIONS
-from helpers import assert_close
-from helpers import formulas
-from hypothesis import HealthCheck
-from hypothesis import given
-from hypothesis import settings
-from hypothesis import strategies as st
+from helpers import assert_same_values
+from helpers import engine_outputs
 
 from stljax import codegen
 from stljax import fused
@@ -42,63 +36,9 @@ from stljax.robustness import ENGINES
 from stljax.robustness import robustness
 from stljax.robustness import robustness_trace
 
-robustness_module = importlib.import_module("stljax.robustness")
-
 
 def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicate:
     return Predicate((channel,), (coefficient,), bound)
-
-
-def _both(entry, formula, signal, **options):
-    """The JAX kernels' and the fused engine's results of ``entry`` as NumPy arrays."""
-    jax_out = np.asarray(entry(formula, signal, engine="jax", **options))
-    fused_out = entry(formula, signal, engine="fused", **options)
-    assert isinstance(fused_out, jax.Array)
-    assert fused_out.dtype == jax_out.dtype and fused_out.shape == jax_out.shape
-    return jax_out, np.asarray(fused_out)
-
-
-def _assert_same(jax_out: np.ndarray, fused_out: np.ndarray) -> None:
-    """NaN and infinities exactly where the JAX kernels have them, numbers within the
-    tolerance policy (XLA's rewrites move the last bits where a predicate cancels)."""
-    np.testing.assert_array_equal(np.isnan(fused_out), np.isnan(jax_out))
-    finite = np.isfinite(jax_out)
-    np.testing.assert_array_equal(fused_out[~finite], jax_out[~finite])
-    assert_close(fused_out[finite], jax_out[finite], jax_out.dtype)
-
-
-def _signal(rng, shape, dtype, specials: bool):
-    x = np.round(rng.normal(size=shape), 1).astype(dtype)  # ties on purpose
-    if specials:
-        flat = x.reshape(-1)
-        picks = rng.integers(0, flat.size, size=3)
-        huge = np.finfo(dtype).max / 3  # beyond the fast path's limit, still finite
-        flat[picks] = rng.choice([np.nan, np.inf, -np.inf, huge, -huge], size=3)
-    return x
-
-
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    formula=formulas(n_channels=3, max_leaves=10, max_end=6),
-    extra=st.integers(0, 5),
-    t=st.integers(0, 3),
-    seed=st.integers(0, 2**32 - 1),
-    until_convention=st.sampled_from(UNTIL_CONVENTIONS),
-    truncate=st.booleans(),
-    specials=st.booleans(),
-    dtype=st.sampled_from([np.float64, np.float32]),
-)
-def test_same_values_as_the_jax_kernels(
-    formula, extra, t, seed, until_convention, truncate, specials, dtype
-):
-    rng = np.random.default_rng(seed)
-    length = t + horizon(formula) + 1 + extra
-    if truncate:
-        length = t + 1 + int(rng.integers(0, horizon(formula) + 2))
-    signal = _signal(rng, (4, length, 3), dtype, specials)
-    options = {"until": until_convention, "truncate": truncate}
-    _assert_same(*_both(robustness_trace, formula, signal, **options))
-    _assert_same(*_both(robustness, formula, signal, t=t, **options))
 
 
 FLAT = [
@@ -113,18 +53,6 @@ NESTED = [
     eventually(always(pred(0), 0, 65) | pred(1), 5, 70),
     always(until(pred(0), pred(1), 0, 20), 0, 30),
 ]
-
-
-@pytest.mark.parametrize("formula", FLAT + NESTED, ids=str)
-@pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
-@pytest.mark.parametrize("truncate", [False, True])
-def test_flat_kernels_and_the_interpreter_match(formula, until_convention, truncate):
-    rng = np.random.default_rng(len(str(formula)))
-    signal = _signal(rng, (4, horizon(formula) + 150, 2), np.float64, False)
-    options = {"until": until_convention, "truncate": truncate}
-    _assert_same(*_both(robustness_trace, formula, signal, **options))
-    for t in (0, 7):
-        _assert_same(*_both(robustness, formula, signal, t=t, **options))
 
 
 def _program(formula, T, lo, hi):
@@ -144,20 +72,16 @@ def test_flat_programs_are_recognised():
     assert prog.ops[:, 0].tolist() == [program.EXPR, program.WMIN]  # the and is one EXPR
 
 
-def test_region_specs_on_a_batch_in_float32():
+def test_the_same_bits_as_the_native_engine_on_finite_samples():
+    # (up to the sign of a zero, which fastmath's nsz leaves free)
     obstacle = Polytope.from_box([-0.3, -0.3], [0.2, 0.2])
     goal = Polytope.from_vertices([(0.5, 0.5), (0.9, 0.6), (0.7, 0.95)])  # 2-channel rows
     spec = always(obstacle.outside((0, 1))) & eventually(goal.inside((0, 1)), 50, 80)
-    signal = np.random.default_rng(3).uniform(-1, 1, (64, 200, 4)).astype(np.float32)
-    signal[5, 17, 3] = np.nan  # a channel no predicate reads
-    signal[9, 60, 0] = np.inf
-    jax_rho, fused_rho = _both(robustness, spec, signal)
-    _assert_same(jax_rho, fused_rho)
-    assert np.isnan(fused_rho[5]) and np.isnan(fused_rho).sum() == 1
-    _assert_same(*_both(robustness_trace, spec, signal))
-    # on finite samples the same bits as the native engine (up to the sign of a zero)
-    native_rho = np.asarray(robustness(spec, signal, engine="native"))
-    np.testing.assert_array_equal(fused_rho, native_rho)
+    for dtype in (np.float32, np.float64):
+        signal = np.random.default_rng(3).uniform(-1, 1, (64, 200, 4)).astype(dtype)
+        for entry in (robustness, robustness_trace):
+            np.testing.assert_array_equal(np.asarray(entry(spec, signal, engine="fused")),
+                                          np.asarray(entry(spec, signal, engine="native")))
 
 
 def test_the_source_depends_on_the_structure_only():
@@ -211,8 +135,20 @@ def test_fast_limit_leaves_no_room_for_overflow():
     # a huge sample takes the exact path: the sum overflows as in the JAX kernels
     spec = always(Predicate((0, 1), (1.0, 1.0), 0.0), 0, 2)
     signal = np.array([[[3e38, 3e38]] * 3, [[1.0, 2.0]] * 3], np.float32)
-    _assert_same(*_both(robustness, spec, signal))
+    assert_same_values(*engine_outputs(robustness, spec, signal, engine="fused"))
     assert np.isinf(np.asarray(robustness(spec, signal, engine="fused"))[0])
+
+
+def test_samples_beyond_the_limit_take_the_exact_path(monkeypatch):
+    spec = always(pred(0), 0, 2)  # limit max / 2: 2.5e38 is beyond it, and still exact
+    signal = np.array([[[2.5e38]] * 3, [[1.0]] * 3, [[np.nan]] * 3], np.float32)
+    exact = []
+    run = native.run
+    monkeypatch.setattr(native, "run", lambda p, q, s, *a, **k: exact.append(len(s)) or
+                        run(p, q, s, *a, **k))
+    got = np.asarray(robustness(spec, signal, engine="fused"))
+    np.testing.assert_array_equal(got, np.array([2.5e38, 1.0, np.nan], np.float32))
+    assert exact == [2]  # the huge and the NaN trajectory, not the plain one
 
 
 _run = fused.run
@@ -258,3 +194,26 @@ def test_generated_files_are_importable_by_name():
     robustness(spec, signal, engine="fused")
     names = [name for name in sys.modules if name.startswith("stljax_fused_")]
     assert names and all(os.path.exists(sys.modules[name].__file__) for name in names)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("n", [1, 2, 4])
+@pytest.mark.parametrize("T", [1, 7, 8, 9, 31, 100])
+def test_channel_copy_and_range_check(dtype, n, T):
+    # four float32 channels take the vector transpose (whole blocks of eight steps), which
+    # checks the samples it loads; the rest, and other layouts, the scalar loops
+    rng = np.random.default_rng(T * n)
+    x = rng.random((T, n)).astype(dtype)
+    used = np.array(sorted({0, n - 1}), np.int64)
+    limit = native.limit_bits(dtype(1e30))
+    for steps in sorted({0, T // 2, T}):
+        planes = np.full((used.size, T + 3), -7, dtype)
+        assert native.copy_checked(x, used, planes, steps, limit)
+        np.testing.assert_array_equal(planes[:, :steps], x[:steps, used].T)
+        assert (planes[:, steps:] == -7).all()
+        for bad in (np.nan, np.inf, -np.inf, dtype(2e30), -dtype(2e30)):
+            for at in ((0, 0), (T - 1, n - 1), (T // 2, n // 2), (min(T - 1, 9), 0)):
+                y = x.copy()
+                y[at] = bad
+                assert not native.copy_checked(y, used, planes, steps, limit), (bad, at, steps)
+        assert not native.copy_checked(x, used, planes, steps, -1)  # no sample passes

@@ -1,9 +1,11 @@
-"""The native engine (`stljax.native`) against the JAX kernels, and its engine selection.
+"""The CPU engines (`stljax.native`, `stljax.fused`) against the JAX kernels, and the native
+engine's selection.
 
-`test_robustness.py` runs every reference test under both engines; here the two engines are
-compared value for value (NaN and infinities included) on random formulas and signals, on
-windows that take every path of the loops (doubling, van Herk blocks, block until, suffix
-scans), and the choice that ``engine="auto"`` makes is checked.
+`test_robustness.py` runs every reference test under every engine; here the CPU engines are
+compared with the JAX kernels value for value (NaN, infinities and huge samples included) on
+random formulas and signals and on windows that take every path of the loops (doubling, van
+Herk blocks, block until, suffix scans, flat kernels), and the choice that ``engine="auto"``
+makes is checked.
 """
 
 from __future__ import annotations
@@ -13,8 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import UNTIL_CONVENTIONS
-from helpers import assert_close
+from helpers import assert_same_values
+from helpers import engine_outputs
 from helpers import formulas
+from helpers import special_signal
 from hypothesis import HealthCheck
 from hypothesis import given
 from hypothesis import settings
@@ -41,35 +45,13 @@ def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicat
     return Predicate((channel,), (coefficient,), bound)
 
 
-def _both(entry, formula, signal, **options):
-    """The two engines' results of ``entry`` as NumPy arrays."""
-    jax_out = np.asarray(entry(formula, signal, engine="jax", **options))
-    native_out = entry(formula, signal, engine="native", **options)
-    assert isinstance(native_out, jax.Array)
-    assert native_out.dtype == jax_out.dtype and native_out.shape == jax_out.shape
-    return jax_out, np.asarray(native_out)
+#: The CPU engines compared with the JAX kernels here (`test_fused.py` has the fused engine's own
+#: checks).
+CPU_ENGINES = ("native", "fused")
 
 
-def _assert_same(jax_out: np.ndarray, native_out: np.ndarray) -> None:
-    """NaN and infinities exactly where the other has them; numbers within the tolerance
-    policy (XLA's algebraic rewrites, e.g. of negations around a sum, move the last bits
-    where a predicate cancels)."""
-    np.testing.assert_array_equal(np.isnan(native_out), np.isnan(jax_out))
-    finite = np.isfinite(jax_out)
-    np.testing.assert_array_equal(native_out[~finite], jax_out[~finite])
-    assert_close(native_out[finite], jax_out[finite], jax_out.dtype)
-
-
-def _signal(rng, shape, dtype, specials: bool):
-    x = np.round(rng.normal(size=shape), 1).astype(dtype)  # ties on purpose
-    if specials:
-        flat = x.reshape(-1)
-        picks = rng.integers(0, flat.size, size=3)
-        flat[picks] = rng.choice([np.nan, np.inf, -np.inf], size=3)
-    return x
-
-
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.parametrize("engine", CPU_ENGINES)
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=6),
     extra=st.integers(0, 5),
@@ -81,16 +63,16 @@ def _signal(rng, shape, dtype, specials: bool):
     dtype=st.sampled_from([np.float64, np.float32]),
 )
 def test_same_values_as_the_jax_kernels(
-    formula, extra, t, seed, until_convention, truncate, specials, dtype
+    engine, formula, extra, t, seed, until_convention, truncate, specials, dtype
 ):
     rng = np.random.default_rng(seed)
     length = t + horizon(formula) + 1 + extra
     if truncate:
         length = t + 1 + int(rng.integers(0, horizon(formula) + 2))
-    signal = _signal(rng, (3, length, 3), dtype, specials)
-    options = {"until": until_convention, "truncate": truncate}
-    _assert_same(*_both(robustness_trace, formula, signal, **options))
-    _assert_same(*_both(robustness, formula, signal, t=t, **options))
+    signal = special_signal(rng, (3, length, 3), dtype, specials)
+    options = {"until": until_convention, "truncate": truncate, "engine": engine}
+    assert_same_values(*engine_outputs(robustness_trace, formula, signal, **options))
+    assert_same_values(*engine_outputs(robustness, formula, signal, t=t, **options))
 
 
 WIDE = [
@@ -102,31 +84,38 @@ WIDE = [
     until(pred(0, 1.0, -1.0), pred(1), 3, None),  # until to the end
     Release(pred(1), pred(0, 1.0, -0.5), 0, 66),
     eventually(always(pred(0), 0, 65) | pred(1), 5, 70),
+    always(until(pred(0), pred(1), 0, 20), 0, 30),
+    always(pred(0), 3, 80) & eventually(pred(1, -1.0, 0.5), 2, 40),  # flat (fused: one kernel)
+    until(pred(0, 1.0, -1.0), pred(1) & pred(0, -1.0, -2.0), 0, None),
+    pred(0).implies(eventually(pred(1), 1, 9)),
 ]
 
 
+@pytest.mark.parametrize("engine", CPU_ENGINES)
 @pytest.mark.parametrize("formula", WIDE, ids=str)
 @pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
 @pytest.mark.parametrize("truncate", [False, True])
-def test_every_window_path_matches(formula, until_convention, truncate):
+def test_every_window_path_matches(engine, formula, until_convention, truncate):
     rng = np.random.default_rng(len(str(formula)))
-    signal = _signal(rng, (4, horizon(formula) + 150, 2), np.float64, False)
-    options = {"until": until_convention, "truncate": truncate}
-    _assert_same(*_both(robustness_trace, formula, signal, **options))
+    signal = special_signal(rng, (4, horizon(formula) + 150, 2), np.float64, False)
+    options = {"until": until_convention, "truncate": truncate, "engine": engine}
+    assert_same_values(*engine_outputs(robustness_trace, formula, signal, **options))
     for t in (0, 7):
-        _assert_same(*_both(robustness, formula, signal, t=t, **options))
+        assert_same_values(*engine_outputs(robustness, formula, signal, t=t, **options))
 
 
-def test_region_specs_on_a_batch_in_float32():
+@pytest.mark.parametrize("engine", CPU_ENGINES)
+def test_region_specs_on_a_batch_in_float32(engine):
     obstacle = Polytope.from_box([-0.3, -0.3], [0.2, 0.2])
     goal = Polytope.from_vertices([(0.5, 0.5), (0.9, 0.6), (0.7, 0.95)])  # 2-channel rows
     spec = always(obstacle.outside((0, 1))) & eventually(goal.inside((0, 1)), 50, 80)
     signal = np.random.default_rng(3).uniform(-1, 1, (64, 200, 4)).astype(np.float32)
     signal[5, 17, 3] = np.nan  # a channel no predicate reads
-    jax_rho, native_rho = _both(robustness, spec, signal)
-    _assert_same(jax_rho, native_rho)
-    assert np.isnan(native_rho[5]) and np.isnan(native_rho).sum() == 1
-    _assert_same(*_both(robustness_trace, spec, signal))
+    signal[9, 60, 0] = np.inf
+    jax_rho, cpu_rho = engine_outputs(robustness, spec, signal, engine=engine)
+    assert_same_values(jax_rho, cpu_rho)
+    assert np.isnan(cpu_rho[5]) and np.isnan(cpu_rho).sum() == 1
+    assert_same_values(*engine_outputs(robustness_trace, spec, signal, engine=engine))
 
 
 _run = native.run
