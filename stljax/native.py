@@ -380,22 +380,11 @@ def execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes, wo
 
 
 @_jit
-def _run_one(x, ops, args, rows, weights, counts, bounds, used, strict, buf, planes, work,
-             ones):
-    """Run the program on one ``(T, n)`` trajectory (its first `samples_read` samples, the
-    ones the program reads), filling ``buf`` (row k: instruction k)."""
-    copy_planes(x, used, planes)
+def _run_program(ops, args, rows, weights, counts, bounds, strict, buf, planes, work, ones):
+    """Run the program on the trajectory whose channels are in ``planes``, filling ``buf``
+    (row k: instruction k)."""
     for k in range(ops.shape[0]):
         execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes, work, ones)
-
-
-@_inline
-def _has_nan(x):
-    flat = x.reshape(-1)
-    count = 0
-    for k in range(flat.shape[0]):
-        count += flat[k] != flat[k]
-    return count > 0
 
 
 @_jit
@@ -416,6 +405,12 @@ def within(x, limit_bits):
         for k in range(bits64.shape[0]):
             ok &= (bits64[k] & 0x7FFFFFFFFFFFFFFF) <= limit_bits
     return ok
+
+
+@_jit
+def _infinity_bits(x):
+    """The bit pattern of +inf in the dtype of ``x``: `within` it finds the NaN samples."""
+    return 0x7F800000 if x.itemsize == 4 else 0x7FF0000000000000
 
 
 def limit_bits(limit: np.floating) -> int:
@@ -453,12 +448,14 @@ def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_l
     """
     K, L, steps = ops.shape[0], out.shape[1], samples_read(ops)
     buf, planes, work, ones = work_buffers(signal, K, used.shape[0], row_length)
+    no_nan = _infinity_bits(signal)  # `within` this passes every sample but NaN
     for i in range(signal.shape[0]):
-        if nan_anywhere and _has_nan(signal[i]):
+        if not nan_anywhere:
+            copy_planes(signal[i][:steps], used, planes)
+        elif not copy_checked(signal[i], used, planes, steps, no_nan):
             out[i] = np.nan
             continue
-        _run_one(signal[i][:steps], ops, args, rows, weights, counts, bounds, used, strict, buf,
-                 planes, work, ones)
+        _run_program(ops, args, rows, weights, counts, bounds, strict, buf, planes, work, ones)
         out[i] = buf[K - 1][out_lo : out_lo + L]
 
 
