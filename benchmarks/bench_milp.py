@@ -287,7 +287,8 @@ def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
 
 def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
                      time_limit: float = 120.0) -> None:
-    """`plan_milp` (max-rho, 1 thread) cold and warm-started from a gradient plan
+    """`plan_milp` (max-rho, 1 thread) cold, warm-started from a gradient plan, and on the
+    stlpy-style standard encoding (cold, the baseline)
     (``--warm-vs-cold NAME ...``, built-in names at their full horizons or the issue's sizes
     such as ``narrow-passage@21``): best of ``repeat`` wall times, the warm start's completion
     solve included; the gradient plan's own time (compiled, best of ``repeat``) is printed
@@ -305,19 +306,21 @@ def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
             seed = plan_gradient(sc, options=options)
             grad_times.append(time.perf_counter() - start)
         best = {}
-        for label, extra in (("cold", {}), ("warm", {"warm_start": seed})):
+        for label, extra in (("standard", {"encoding": "standard", "big_m": 1000.0}),
+                             ("cold", {}), ("warm", {"warm_start": seed})):
             times, plan = [], None
             for _ in range(repeat):
                 start = time.perf_counter()
                 plan = plan_milp(sc, threads=1, time_limit=time_limit, **extra)
                 times.append(time.perf_counter() - start)
             best[label] = (min(times), plan.objective)
-        (cold, obj_c), (warm, obj_w) = best["cold"], best["warm"]
+        (std, obj_s), (cold, obj_c), (warm, obj_w) = best["standard"], best["cold"], best["warm"]
         grad = min(grad_times)
         print(f"{name:18s} gradient rho {seed.exact_rho:8.4g} in {grad:5.2f} s  "
-              f"cold {cold:6.2f} s  warm {warm:6.2f} s  speed-up {cold / warm:5.2f}x "
-              f"({cold / (grad + warm):5.2f}x with the gradient plan)  optima {obj_c:.6g} / "
-              f"{obj_w:.6g}", flush=True)
+              f"standard {std:6.2f} s  cold {cold:6.2f} s  warm {warm:6.2f} s  "
+              f"speed-up {cold / warm:5.2f}x ({cold / (grad + warm):5.2f}x with the gradient "
+              f"plan; {std / (grad + warm):5.2f}x vs standard)  optima {obj_s:.6g} / "
+              f"{obj_c:.6g} / {obj_w:.6g}", flush=True)
 
 
 def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None) -> None:

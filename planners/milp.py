@@ -152,8 +152,9 @@ def plan_milp(
         mip_rel_gap, mip_abs_gap: stopping gaps (defaults 1e-4/1e-6 for min-input, 1e-6/1e-7
             for max-rho so that the solver's rho matches the exact one to 1e-6).
         input_weight: lambda of the max-rho objective.
-        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution;
-            or ``"gradient"``: plan first with the gradient planner (`GRADIENT_WARM_START`,
+        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution
+            after `MilpModel.polish_solution` (the best plan with its discrete choices); or
+            ``"gradient"``: plan first with the gradient planner (`GRADIENT_WARM_START`,
             stopped at its first plan that meets the spec) and start from that plan; or
             ``"mpc"``: run the receding-horizon MPC closed loop over the horizon and start
             from its inputs (zero after it stops). The seed's seconds are in
@@ -203,7 +204,7 @@ def plan_milp(
         threads=opts.threads,
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
         mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
-        warm_start=inputs0, polish=polish)
+        warm_start=inputs0, polish=polish, improve_warm_start=True)
     encode_kwargs = dict(reachability=reachability, choice_cuts=choice_cuts,
                          region_hull=region_hull, symmetry_breaking=symmetry_breaking,
                          verbose=verbose)

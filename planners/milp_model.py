@@ -72,6 +72,12 @@ _STATUS = {
 }
 
 
+#: LP rounds of `MilpModel.polish_solution` at most, and the relative gain below which it
+#: stops.
+WARM_START_ROUNDS = 8
+WARM_START_GAIN = 1e-9
+
+
 def plan_status(model_status: highspy.HighsModelStatus) -> PlanStatus:
     """The `PlanStatus` of a HiGHS model status (every member of the enum is mapped)."""
     return _STATUS.get(model_status, PlanStatus.ERROR)
@@ -292,7 +298,7 @@ class MilpModel:
         self, *, time_limit: float | None = None, threads: int | None = None,
         mip_rel_gap: float | None = None, mip_abs_gap: float | None = None,
         warm_start: np.ndarray | None = None, polish: bool = True,
-        options: dict | None = None,
+        improve_warm_start: bool = False, options: dict | None = None,
     ) -> MilpSolution:
         """Solve (again) with the current bounds.
 
@@ -304,6 +310,10 @@ class MilpModel:
                 passed to HiGHS as a partial solution, which it completes.
             polish: after the MIP, fix the binaries to their rounded values and re-solve the LP,
                 so that no row is relaxed by a binary that is only integral to a tolerance.
+            improve_warm_start: start HiGHS from `polish_solution` of the warm start (the best
+                plan with its discrete choices, a few LPs) instead of the warm start itself:
+                worth it for a plan that merely meets the spec (a gradient plan), wasted on one
+                that is nearly optimal already (the MPC's shifted previous plan).
             options: any further HiGHS options by name.
         """
         h = self.highs
@@ -324,7 +334,8 @@ class MilpModel:
             # the completion solve starts HiGHS's scheduler: with the requested thread count
             self._check(h.setOptionValue("threads", opts["threads"]), "setOptionValue")
             h.setOptionValue("output_flag", False)
-            warm_used = self._set_warm_start(np.asarray(warm_start, float), time_limit)
+            warm_used = self._set_warm_start(np.asarray(warm_start, float), time_limit,
+                                             improve=improve_warm_start)
         for name, value in opts.items():
             self._check(h.setOptionValue(name, value), f"setOptionValue({name!r})")
         self._check(h.run(), "run", allow_warning=True)
@@ -374,8 +385,10 @@ class MilpModel:
             h.changeColsIntegrality(n, cols, np.ones(n, dtype=np.uint8))
         return out
 
-    def _set_warm_start(self, inputs: np.ndarray, time_limit: float | None) -> bool:
-        """Give HiGHS the starting solution `complete_warm_start` builds from ``inputs``.
+    def _set_warm_start(self, inputs: np.ndarray, time_limit: float | None, *,
+                        improve: bool) -> bool:
+        """Give HiGHS the starting solution `complete_warm_start` builds from ``inputs``
+        (then `polish_solution` with ``improve``).
 
         Returns False when the trajectory does not meet the model's constraints (then nothing
         is passed to HiGHS).
@@ -383,6 +396,8 @@ class MilpModel:
         full = self.complete_warm_start(inputs, time_limit)
         if full is None:
             return False
+        if improve:
+            full = self.polish_solution(full, time_limit)
         idx = np.arange(full.size, dtype=np.int32)
         self._check(self.highs.setSolution(idx.size, idx, full), "setSolution",
                     allow_warning=True)
@@ -425,6 +440,37 @@ class MilpModel:
         finally:
             h.changeColsBounds(cols.size, cols, lo, hi)
         h.clearSolver()
+        return full
+
+    def polish_solution(self, values: np.ndarray, time_limit: float | None = None, *,
+                        rounds: int = WARM_START_ROUNDS) -> np.ndarray:
+        """The best plan with the discrete choices of a feasible solution ``values``.
+
+        With the binaries fixed at ``values``' (which option of every choice it takes: the
+        faces of each obstacle, the witness times) the model is an LP; its optimum is the
+        best plan taking the same choices. That plan may meet further options (it ends on a
+        face boundary), so it is labelled again (`complete_warm_start`) and re-optimised, up
+        to ``rounds`` LPs or until the objective stops improving. A gradient plan that merely
+        meets the spec becomes the optimum of its choices: HiGHS then starts from an
+        incumbent near the optimum instead of searching for one (measured in
+        ``benchmarks/bench_milp.py --warm-vs-cold``). Returns ``values`` itself when no LP
+        improves it.
+        """
+        full = np.asarray(values, float)
+        objective = float(self.arrays.col_cost @ full)
+        for r in range(rounds):
+            if r:
+                again = self.complete_warm_start(full[self.layout.input_cols], time_limit)
+                if again is None:  # pragma: no cover - the LP's plan meets the model
+                    break
+                full = again
+            better, value = self._polish(full)
+            if better is None or value >= objective:
+                break
+            gain = objective - value
+            full, objective = better, value
+            if gain <= WARM_START_GAIN * (1.0 + abs(objective)):
+                break
         return full
 
     def write_mps(self, path: str) -> None:

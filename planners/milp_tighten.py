@@ -178,8 +178,9 @@ def solve_tightened(
     full = model.complete_warm_start(warm_start, time_limit)
     if full is None:
         return None
+    full = model.polish_solution(full, time_limit)  # the best plan with its choices
     cost = float(model.arrays.col_cost @ full)
-    inputs = np.asarray(warm_start, float)
+    inputs = full[model.layout.input_cols]
     rounds: list[dict] = []
     solve_time = 0.0
     for r in range(MAX_ROUNDS):

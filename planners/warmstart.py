@@ -11,9 +11,11 @@ states, inputs, ``|u|`` columns, rho, binaries and the encoding's auxiliaries) i
    that margin. HiGHS finds them with the trajectory fixed; the choices are then independent,
    so presolve settles them almost at once. This needs no knowledge of the encoder's column
    layout, only `planners.milp_model.Layout`.
-2. *Polish* (optional, on by default). With those binaries fixed, one LP re-optimises the
-   continuous columns: the warm start is then the best plan with the gradient plan's
-   combinatorial choices, at least as good as the plan itself.
+2. *Polish* (optional, on by default; `MilpModel.polish_solution`, the same step as
+   ``plan_milp``'s warm starts). With those binaries fixed, an LP re-optimises the
+   continuous columns (relabelled and repeated while it improves): the warm start is then
+   the best plan with the gradient plan's combinatorial choices, at least as good as the
+   plan itself.
 
 The vector is checked against every bound and row (to 1e-7) before it is handed to HiGHS
 with ``setSolution`` (`apply_warm_start`). `solve_timed` solves a model while recording, with
@@ -147,15 +149,12 @@ def _fixed_columns(model: MilpModel, plan: Plan) -> tuple[np.ndarray, np.ndarray
 
 
 def _solve_with_fixed(model: MilpModel, cols: np.ndarray, vals: np.ndarray, *,
-                      integer: bool, time_limit: float) -> np.ndarray | None:
-    """Solve with ``cols`` fixed at ``vals`` (and, unless ``integer``, as continuous
-    columns), then restore the model. Returns the solution or None."""
+                      time_limit: float) -> np.ndarray | None:
+    """Solve with ``cols`` fixed at ``vals``, then restore the model. Returns the solution
+    or None."""
     h = model.highs
     lo, hi = model.col_lower[cols].copy(), model.col_upper[cols].copy()
     h.changeColsBounds(cols.size, cols, vals, vals)
-    relaxed = cols[np.isin(cols, model.integer_cols)] if not integer else np.zeros(0, np.int32)
-    if relaxed.size:
-        h.changeColsIntegrality(relaxed.size, relaxed, np.zeros(relaxed.size, np.uint8))
     try:
         h.setOptionValue("output_flag", False)
         h.setOptionValue("time_limit", float(time_limit))
@@ -164,8 +163,6 @@ def _solve_with_fixed(model: MilpModel, cols: np.ndarray, vals: np.ndarray, *,
         return np.array(h.getSolution().col_value) if ok else None
     finally:
         h.changeColsBounds(cols.size, cols, lo, hi)
-        if relaxed.size:
-            h.changeColsIntegrality(relaxed.size, relaxed, np.ones(relaxed.size, np.uint8))
         h.clearSolver()
 
 
@@ -177,7 +174,8 @@ def warm_start_solution(model: MilpModel, plan: Plan, *, polish: bool = True,
         model: a model of the same scenario and horizon as the plan (`planners.milp.
             build_model`); its bounds are restored afterwards.
         plan: states ``(N+1, n)`` and inputs of the model's sizes, e.g. a gradient plan.
-        polish: re-optimise the continuous columns with the binaries fixed (one LP).
+        polish: re-optimise the continuous columns with the binaries fixed
+            (`MilpModel.polish_solution`).
         time_limit: seconds for each of the two HiGHS solves.
         tol: feasibility tolerance of the final check.
 
@@ -211,18 +209,16 @@ def warm_start_solution(model: MilpModel, plan: Plan, *, polish: bool = True,
             plan_rho < float(plan.rho_min) - 1e-9):
         return failed(f"the plan's robustness {plan_rho:.4g} is below rho_min "
                       f"{plan.rho_min:.4g}")
-    full = _solve_with_fixed(model, cols, vals, integer=True, time_limit=time_limit)
+    full = _solve_with_fixed(model, cols, vals, time_limit=time_limit)
     if full is None:
         return failed("no binaries make the model's rows hold on this trajectory")
     full[model.integer_cols] = np.round(full[model.integer_cols])
     polished = False
     if polish and model.integer_cols.size:
-        z = model.integer_cols.astype(np.int32)
-        better = _solve_with_fixed(model, z, full[z], integer=False, time_limit=time_limit)
-        if better is not None:
-            better[z] = full[z]
-            if max(violations(model, better)) <= tol:
-                full, polished = better, True
+        better = model.polish_solution(full, time_limit)
+        better[model.integer_cols] = np.round(better[model.integer_cols])
+        if max(violations(model, better)) <= tol:
+            full, polished = better, True
     row_v, bound_v, int_v = violations(model, full)
     feasible = max(row_v, bound_v, int_v) <= tol
     objective = float(model.arrays.col_cost @ full)

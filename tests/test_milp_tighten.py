@@ -16,6 +16,7 @@ import pytest
 import planners.milp_tighten as milp_tighten
 from planners.commands.plan import summary_table
 from planners.milp import build_model
+from planners.milp import plan_from_solution
 from planners.milp import plan_milp
 from planners.milp_tighten import solve_tightened
 from planners.milp_tighten import tighten_state_bounds
@@ -120,7 +121,12 @@ def test_a_better_incumbent_starts_a_new_round(scenario, cold, costlier):
     assert len(result.rounds) == 2 and len(calls) == 2
     assert calls == [milp_tighten.ROUND_SECONDS] * 2  # not the last round: a slice again
     first, second = result.rounds
-    assert first["cutoff"] == pytest.approx(costlier.objective, rel=1e-5)
+    # the cutoff is the best plan with the warm start's choices (`polish_solution`)
+    model = build_model(scenario)
+    start = model.arrays.col_cost @ model.polish_solution(
+        model.complete_warm_start(costlier.inputs))
+    assert cold.objective * 1.02 < start < costlier.objective
+    assert first["cutoff"] == pytest.approx(start, rel=1e-5)
     assert second["cutoff"] == pytest.approx(cold.objective, rel=2e-4)
     assert second["binaries"] <= first["binaries"]
     assert result.solution.objective == pytest.approx(cold.objective, rel=2e-4)
@@ -195,6 +201,64 @@ def test_complete_warm_start(scenario, cold):
     assert model.complete_warm_start(np.zeros_like(cold.inputs)) is None
     with pytest.raises(ValueError, match="warm start inputs must have shape"):
         model.complete_warm_start(np.zeros((3, 2)))
+
+
+def test_polish_solution_is_the_best_plan_with_the_same_choices(scenario, cold, costlier):
+    model = build_model(scenario)
+    completed = model.complete_warm_start(costlier.inputs)
+    assert model.arrays.col_cost @ completed == pytest.approx(costlier.objective, rel=1e-6)
+    best = model.polish_solution(completed)
+    # the same faces and witness time with the smaller margin: cheaper, never below the optimum
+    cost = float(model.arrays.col_cost @ best)
+    assert cold.objective - 1e-6 <= cost < costlier.objective - 1.0
+    z = best[model.integer_cols]
+    np.testing.assert_array_equal(z, np.round(z))
+    # a MILP point: its plan meets the spec
+    plan = plan_from_solution(model, scenario, _solution(model, best))
+    assert plan.exact_rho >= scenario.options.rho_min - 1e-6
+    assert plan.objective == pytest.approx(cost, rel=1e-9)
+    # no LP round, or the optimum (nothing to improve): the solution itself
+    np.testing.assert_array_equal(model.polish_solution(completed, rounds=0), completed)
+    optimum = model.complete_warm_start(cold.inputs)
+    assert model.arrays.col_cost @ model.polish_solution(optimum) == pytest.approx(
+        cold.objective, rel=1e-6)
+
+
+def test_polish_solution_raises_rho_of_a_max_rho_plan(scenario, costlier):
+    sc = scenario.with_options(objective="max-rho")
+    model = build_model(sc)
+    completed = model.complete_warm_start(costlier.inputs)
+    assert completed[model.layout.rho_col] == pytest.approx(costlier.exact_rho, abs=1e-6)
+    plan = plan_from_solution(model, sc, _solution(model, model.polish_solution(completed)))
+    assert plan.exact_rho > costlier.exact_rho + 0.01
+    assert plan.solver_rho == pytest.approx(plan.exact_rho, abs=1e-6)
+
+
+def test_plan_milp_starts_from_the_polished_warm_start(scenario, cold, costlier, monkeypatch):
+    from planners.milp_model import MilpModel
+
+    seen = []
+    polish = MilpModel.polish_solution
+
+    def spy(self, values, *args, **kwargs):
+        out = polish(self, values, *args, **kwargs)
+        seen.append((float(self.arrays.col_cost @ values), float(self.arrays.col_cost @ out)))
+        return out
+
+    monkeypatch.setattr(MilpModel, "polish_solution", spy)
+    plan = plan_milp(scenario, warm_start=costlier, lazy=False)
+    assert plan.info["warm_start_used"] is True
+    assert len(seen) == 1 and seen[0][0] == pytest.approx(costlier.objective, rel=1e-6)
+    assert seen[0][1] < costlier.objective - 1.0
+    assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
+
+
+def _solution(model, values):
+    from planners.milp_model import MilpSolution
+
+    return MilpSolution(status=PlanStatus.FEASIBLE, model_status="warm start", values=values,
+                        objective=float(model.arrays.col_cost @ values), mip_gap=None,
+                        dual_bound=None, solve_time=0.0, node_count=0)
 
 
 def test_the_mpc_seed_is_its_closed_loop_inputs():
