@@ -434,6 +434,9 @@ def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolut
         "dual_bound": solution.dual_bound,
         "polished": solution.polished,
         "warm_start_used": solution.warm_start_used,
+        "warm_start_objective": (None if solution.warm_start_objective is None else (
+            -solution.warm_start_objective if model.info.objective == "max-rho"
+            else solution.warm_start_objective)),
         "columns_by_kind": model.arrays.kind_counts(),
         "binaries_by_operator": dict(model.info.stats.binaries),
         "largest_big_m": model.info.stats.largest_m,

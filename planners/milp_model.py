@@ -166,7 +166,9 @@ class MilpSolution:
         mip_gap: relative gap reported by HiGHS; dual_bound: its bound on the objective.
         solve_time: seconds in HiGHS (warm-start completion, MIP, polish LP); node_count:
             branch-and-bound nodes; polished: the final LP polish ran; warm_start_used: whether a
-            given warm start was feasible and passed to HiGHS (None: none given).
+            given warm start was feasible and passed to HiGHS (None: none given);
+            warm_start_objective: the objective of the solution passed (after
+            `MilpModel.polish_solution` when asked), or None.
     """
 
     status: PlanStatus
@@ -179,6 +181,7 @@ class MilpSolution:
     node_count: int
     polished: bool = False
     warm_start_used: bool | None = None
+    warm_start_objective: float | None = None
 
 
 @dataclass
@@ -329,13 +332,14 @@ class MilpModel:
             opts["mip_abs_gap"] = float(mip_abs_gap)
         opts.update(options)
         start = time.perf_counter()
-        warm_used = None
+        warm_used = start_objective = None
         if warm_start is not None:
             # the completion solve starts HiGHS's scheduler: with the requested thread count
             self._check(h.setOptionValue("threads", opts["threads"]), "setOptionValue")
             h.setOptionValue("output_flag", False)
-            warm_used = self._set_warm_start(np.asarray(warm_start, float), time_limit,
-                                             improve=improve_warm_start)
+            start_objective = self._set_warm_start(np.asarray(warm_start, float), time_limit,
+                                                   improve=improve_warm_start)
+            warm_used = start_objective is not None
         for name, value in opts.items():
             self._check(h.setOptionValue(name, value), f"setOptionValue({name!r})")
         self._check(h.run(), "run", allow_warning=True)
@@ -358,6 +362,7 @@ class MilpModel:
             status=plan_status(status), model_status=h.modelStatusToString(status),
             values=values, objective=objective, mip_gap=gap, dual_bound=bound,
             solve_time=elapsed, node_count=nodes, polished=polished, warm_start_used=warm_used,
+            warm_start_objective=start_objective,
         )
 
     def _polish(self, values: np.ndarray):
@@ -386,22 +391,22 @@ class MilpModel:
         return out
 
     def _set_warm_start(self, inputs: np.ndarray, time_limit: float | None, *,
-                        improve: bool) -> bool:
+                        improve: bool) -> float | None:
         """Give HiGHS the starting solution `complete_warm_start` builds from ``inputs``
-        (then `polish_solution` with ``improve``).
+        (then `polish_solution` with ``improve``); returns its objective.
 
-        Returns False when the trajectory does not meet the model's constraints (then nothing
+        Returns None when the trajectory does not meet the model's constraints (then nothing
         is passed to HiGHS).
         """
         full = self.complete_warm_start(inputs, time_limit)
         if full is None:
-            return False
+            return None
         if improve:
             full = self.polish_solution(full, time_limit)
         idx = np.arange(full.size, dtype=np.int32)
         self._check(self.highs.setSolution(idx.size, idx, full), "setSolution",
                     allow_warning=True)
-        return True
+        return float(self.arrays.col_cost @ full)
 
     def complete_warm_start(self, inputs: np.ndarray,
                             time_limit: float | None = None) -> np.ndarray | None:

@@ -171,6 +171,7 @@ def test_an_unknown_warm_start_source_is_an_error(scenario):
 def test_cli_plan_warm_start(capsys):
     assert main(["plan", "reach-avoid", "--warm-start", "gradient"]) == 0
     out = capsys.readouterr().out
-    assert "warm start  gradient plan, exact rho" in out and out.rstrip().endswith("used")
+    assert "warm start  gradient plan, exact rho" in out
+    assert "HiGHS started from the best plan with its choices, objective" in out
     assert main(["plan", "reach-avoid", "--warm-start", "milp"]) == 2
     assert "invalid choice" in capsys.readouterr().err

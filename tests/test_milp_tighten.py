@@ -250,7 +250,20 @@ def test_plan_milp_starts_from_the_polished_warm_start(scenario, cold, costlier,
     assert plan.info["warm_start_used"] is True
     assert len(seen) == 1 and seen[0][0] == pytest.approx(costlier.objective, rel=1e-6)
     assert seen[0][1] < costlier.objective - 1.0
+    assert plan.info["warm_start_objective"] == pytest.approx(seen[0][1], rel=1e-9)
     assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
+    # max-rho reports the start's rho (HiGHS minimises -rho): above the warm plan's own
+    sc = scenario.with_options(objective="max-rho")
+    rho_plan = plan_milp(sc, warm_start=costlier, lazy=False)
+    assert rho_plan.info["warm_start_objective"] > costlier.exact_rho + 0.01
+    rho_plan = dataclasses.replace(rho_plan, info={**rho_plan.info, "warm_start": {
+        "source": "gradient", "exact_rho": costlier.exact_rho, "seconds": 0.1,
+        "compile_time": 0.0}})
+    row = next(line for line in summary_table(sc, rho_plan).splitlines()
+               if line.startswith("warm start"))
+    start = rho_plan.info["warm_start_objective"]
+    assert row.endswith(f"HiGHS started from the best plan with its choices, objective "
+                        f"{start:.6g}")
 
 
 def _solution(model, values):

@@ -137,8 +137,11 @@ def summary_table(scenario, plan) -> str:
         used = plan.info.get("warm_start_used")
         compiled = (f" (compilation {seed['compile_time']:.3f} s)" if seed["compile_time"]
                     else "")
+        start = plan.info.get("warm_start_objective")
+        given = ("used" if start is None else
+                 f"HiGHS started from the best plan with its choices, objective {start:.6g}")
         rows.append(("warm start", f"{seed['source']} plan, exact rho {seed['exact_rho']:.6g}, "
                                    f"{seed['seconds']:.3f} s{compiled}; "
-                                   + ("used" if used else "not a feasible MILP point: unused")))
+                                   + (given if used else "not a feasible MILP point: unused")))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:{width}}  {v}" for k, v in rows)
