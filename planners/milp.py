@@ -175,7 +175,7 @@ def plan_milp(
             model (no lazy rows) from it, and tighten again when the incumbent improves; the
             rounds are in ``info["tighten"]``, their LPs count in ``solve_time``. Without
             such a warm start it does nothing. Off by default: it pays off on long horizons
-            (Go-To-Goal T = 200: 30 s instead of 40-46 s) and from a nearly optimal warm start
+            (Go-To-Goal T = 200: 30-37 s instead of 46 s) and from a nearly optimal warm start
             (a re-plan), but from a poor one on mid sizes the full model's rounds can take
             longer than the lazy rows (T = 80 from an MPC plan at 3.7x the optimal cost: 17 s
             instead of 5 s).

@@ -125,8 +125,9 @@ def _relaxation(model: MilpModel, cutoff: float) -> highspy.Highs:
 #: Every round but the last solves for `ROUND_SECONDS`; if its incumbent is then
 #: `ROUND_IMPROVEMENT` (relative) cheaper than the cutoff, the next round tightens the bounds
 #: with it, otherwise the same model solves on for the time left. Measured on Go-To-Goal,
-#: N = 200: from the gradient planner's first plan (cost 34) HiGHS finds 1.84 within 3 s;
-#: proving the optimum 1.646 then takes 21-29 s with bounds at 1.84 and 13-36 s with bounds at
+#: N = 200: from the gradient planner's first plan (cost 34; polished to 1.82 before the first
+#: round, `MilpModel.polish_solution`) HiGHS found 1.84 within 3 s;
+#: proving the optimum 1.646 then takes 21-33 s with bounds at 1.82-1.84 and 13-36 s with bounds at
 #: 1.65-1.71 (HiGHS's branch and bound varies that much with nearly equal bounds), more than
 #: 200 s in the same full model without them. Stopping a solve at its first 2 % improvement
 #: instead (a HiGHS callback) went 34 -> 4.8 -> 4.7 -> 2.9 and took 105 s in all.
