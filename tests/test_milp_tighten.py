@@ -252,6 +252,10 @@ def test_plan_milp_starts_from_the_polished_warm_start(scenario, cold, costlier,
     assert seen[0][1] < costlier.objective - 1.0
     assert plan.info["warm_start_objective"] == pytest.approx(seen[0][1], rel=1e-9)
     assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
+    # MilpModel.solve alone (the MPC's solves) starts from the warm start as it is
+    solution = build_model(scenario).solve(threads=1, warm_start=costlier.inputs)
+    assert solution.warm_start_used is True and len(seen) == 1
+    assert solution.warm_start_objective == pytest.approx(costlier.objective, rel=1e-6)
     # max-rho reports the start's rho (HiGHS minimises -rho): above the warm plan's own
     sc = scenario.with_options(objective="max-rho")
     rho_plan = plan_milp(sc, warm_start=costlier, lazy=False)
