@@ -7,16 +7,29 @@ fast. Adding a sub-command is adding a module.
 
 Exit codes: whatever ``run`` returns (0 success, 1 a result that is not a success), 2 for bad
 usage (argparse's message on stderr) or no sub-command (the help on stderr).
+
+The programs keep JAX's compiled kernels between runs (`use_jax_cache`): the gradient
+planner's first plan of a spec and horizon compiles for 3.6-3.8 s, then 1.0 s in a later run
+(narrow-passage, measured).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from types import ModuleType
+
+#: Environment variable: the directory of JAX's persistent compilation cache used by the
+#: command-line programs (default ``$XDG_CACHE_HOME/stlkit/jax`` or ``~/.cache/stlkit/jax``);
+#: ``off`` disables it. Library calls leave JAX's configuration alone.
+JAX_CACHE_ENV = "STLKIT_JAX_CACHE_DIR"
+#: Compilations shorter than this (seconds) are not written to the cache.
+JAX_CACHE_MIN_SECONDS = 0.5
 
 
 def command_modules(package: ModuleType) -> list[ModuleType]:
@@ -47,4 +60,31 @@ def run_command(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> 
     if getattr(args, "_run", None) is None:
         parser.print_help(sys.stderr)
         return 2
+    use_jax_cache()
     return int(args._run(args))
+
+
+def use_jax_cache() -> Path | None:
+    """Point JAX's persistent compilation cache at `JAX_CACHE_ENV`'s directory (created);
+    returns it, or None when the cache is off or the directory cannot be written (then JAX
+    compiles as usual)."""
+    value = os.environ.get(JAX_CACHE_ENV, "")
+    if value.lower() == "off":
+        return None
+    if value:
+        path = Path(value)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"),
+                                                                ".cache")
+        path = Path(base) / "stlkit" / "jax"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    if not os.access(path, os.W_OK):
+        return None
+    import jax  # already imported by the packages
+
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", JAX_CACHE_MIN_SECONDS)
+    return path
