@@ -318,3 +318,16 @@ def test_an_mpc_seed_that_misses_the_spec_is_reported_unused(scenario, cold):
                if line.startswith("warm start"))
     assert "mpc plan, exact rho" in row and "compilation" not in row
     assert row.endswith("not a feasible MILP point: unused")
+
+
+def test_the_summary_says_when_there_is_no_lower_bound_yet(scenario, cold):
+    def gap_row(plan):
+        return next(line for line in summary_table(scenario, plan).splitlines()
+                    if line.startswith("MIP gap"))
+
+    assert gap_row(cold).endswith(f"{100 * cold.mip_gap:.3g} %")
+    # HiGHS stopped in its root node (multi-waypoint with a 60 s limit): gap inf
+    stopped = dataclasses.replace(cold, status=PlanStatus.TIME_LIMIT, mip_gap=float("inf"))
+    assert gap_row(stopped).endswith(
+        "unknown (no lower bound yet: the time limit ran out in the root node)")
+    assert gap_row(dataclasses.replace(cold, mip_gap=None)).endswith("-")

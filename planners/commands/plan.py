@@ -98,7 +98,12 @@ def run(args: argparse.Namespace) -> int:
 def summary_table(scenario, plan) -> str:
     """The table printed by ``planners plan``."""
     size = plan.model_size
-    gap = "-" if plan.mip_gap is None else f"{100 * plan.mip_gap:.3g} %"
+    if plan.mip_gap is None:
+        gap = "-"
+    elif not math.isfinite(plan.mip_gap):  # no dual bound yet: HiGHS stopped in its root node
+        gap = "unknown (no lower bound yet: the time limit ran out in the root node)"
+    else:
+        gap = f"{100 * plan.mip_gap:.3g} %"
     rows = [
         ("scenario", f"{scenario.name} (T = {plan.horizon} steps, dt = {plan.dt:g} s)"),
         ("status", f"{plan.status} ({plan.status.message})"),
