@@ -292,7 +292,10 @@ def _plan_tightened(sc: Scenario, inputs0: np.ndarray, encode_kwargs: dict, solv
         return build_model(sc, step_bounds=step, **encode_kwargs)
 
     def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
-        return model.solve(time_limit=seconds, **dict(solve_kwargs, warm_start=inputs))
+        # solve_tightened starts from the polished warm start, then from HiGHS's incumbents:
+        # no second polish per round
+        return model.solve(time_limit=seconds, **dict(solve_kwargs, warm_start=inputs,
+                                                       improve_warm_start=False))
 
     result = solve_tightened(build, solve, inputs0, time_limit=opts.time_limit,
                              threads=opts.threads or 2)

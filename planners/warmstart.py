@@ -215,8 +215,7 @@ def warm_start_solution(model: MilpModel, plan: Plan, *, polish: bool = True,
     full[model.integer_cols] = np.round(full[model.integer_cols])
     polished = False
     if polish and model.integer_cols.size:
-        better = model.polish_solution(full, time_limit)
-        better[model.integer_cols] = np.round(better[model.integer_cols])
+        better = model.polish_solution(full, time_limit)  # binaries fixed at 0/1 exactly
         if max(violations(model, better)) <= tol:
             full, polished = better, True
     row_v, bound_v, int_v = violations(model, full)
