@@ -13,7 +13,8 @@ Also a script: ``python benchmarks/bench_milp.py [--full | --issue] [--time-limi
 objective, gap, times and sizes, and the ratio of the standard encoding's solve time to ours
 (``--issue``: the sizes quoted in issue 5, e.g. ``narrow-passage@21``, ``go-to-goal@200``).
 ``--formulations NAME`` compares the formulation measures (tight M, reachable bounds, value
-cuts, convex-hull rows, symmetry breaking, a gradient warm start, lazy rows) on one scenario;
+cuts, cumulative window sums, convex-hull rows, symmetry breaking, a gradient warm start, lazy
+rows) on one scenario;
 ``--warm-vs-cold NAME ...`` times `plan_milp` cold and warm-started from a gradient plan;
 ``--tighten NAME ...`` times min-input plans cold, and from a gradient plan or the cold
 optimum with and without objective-cutoff bound tightening.
@@ -254,6 +255,7 @@ FORMULATIONS = {
     "ours, tight M (box)": {"reachability": False, "choice_cuts": False},
     "+ reachable bounds": {"choice_cuts": False},
     "+ value cuts (default)": {},
+    "+ cumulative window sums": {"cumulative_choices": True},
     "+ convex-hull goal rows": {"region_hull": True},
     "+ symmetry breaking": {"symmetry_breaking": True},
     "+ gradient warm start": {"warm_start": "gradient"},

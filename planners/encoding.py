@@ -31,7 +31,8 @@ over (operand, time); an option whose robustness the bounds put below the margin
 and an instance that one option satisfies for every signal within the bounds needs no row at
 all (`SpecEncoder` ``prune``); an instance left with one option needs no binary. Optional,
 measured in ``benchmarks/bench_milp.py``: lexicographic symmetry breaking of disjunctions of
-predicates, and convex-hull (perspective) rows for region options instead of big-M. Root-level
+predicates, convex-hull (perspective) rows for region options instead of big-M, and binary
+running sums over the options of root-level windows (branching that halves a window). Root-level
 eventually windows are recorded (`SpecEncoder.choices`) for the value cuts of
 `planners.milp_model`.
 
@@ -117,13 +118,21 @@ class SpecEncoder:
         prune: drop choice instances that the bounds already satisfy (an option's robustness
             lower bound clears the margin) and options they rule out (upper bound below it),
             before creating any binary.
+        cumulative: give root-level choices over time windows (an eventually, or a
+            disjunction of eventualities) binary running sums ``g_j = z_0 + ... + z_j`` over
+            their options in order (operand, then time; `_cumulative_binaries`): the same
+            feasible set, but branch and bound can split a window in two ("the witness comes
+            before t or not") instead of ruling out one time at a time. Off by default: it
+            shrinks large trees (narrow-passage T = 50 cold, max-rho: 1 021 -> 113 nodes, 4.4 ->
+            2.0 s) but its rows slow the root, which is all a warm-started solve does
+            (either-or T = 50 from a gradient plan: 0.54 -> 1.25 s).
     """
 
     def __init__(
         self, builder: Builder, signal: SignalMap, *, margin: float = 0.0,
         rho_col: int | None = None, rho_lower: float = -np.inf, rho_upper: float = np.inf,
         big_m: str | float = "tight", truncate: bool = False, region_hull: bool = False,
-        symmetry_breaking: bool = False, prune: bool = True,
+        symmetry_breaking: bool = False, prune: bool = True, cumulative: bool = False,
     ) -> None:
         self.b = builder
         self.signal = signal
@@ -138,6 +147,7 @@ class SpecEncoder:
         self.region_hull = region_hull
         self.symmetry_breaking = symmetry_breaking
         self.prune = prune
+        self.cumulative = cumulative
         self._intervals: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.T = signal.horizon
         self.stats = EncodingStats()
@@ -314,7 +324,8 @@ class SpecEncoder:
             else:
                 options.append((op, times, everyone))
         temporal = any(isinstance(op, Eventually) for op in node.operands)
-        zs = self._choice(node, options, acts, kind="or", top=top and temporal)
+        zs = self._choice(node, options, acts, kind="or", top=top and temporal,
+                          temporal=temporal)
         if (self.symmetry_breaking and zs is not None and not temporal
                 and all(isinstance(op, Predicate) for op in node.operands)):
             self._first_true_rows(node.operands, times, zs)
@@ -359,14 +370,15 @@ class SpecEncoder:
         ops = child.operands if isinstance(child, Or) else (child,)
         return [(op, w.times, w.instance) for op in ops]
 
-    def _choice(self, node: Formula, options, acts: Acts, *, kind: str, top: bool
-                ) -> list[np.ndarray] | None:
+    def _choice(self, node: Formula, options, acts: Acts, *, kind: str, top: bool,
+                temporal: bool = True) -> list[np.ndarray] | None:
         """Exactly one option holds when active: one binary per option, ``sum z = act``.
 
         Args:
             options: ``(formula, times, instance)`` triples; each flat element is one option
                 (``formula`` at ``times[j]``) of instance ``instance[j]``.
             top: record the choice for root-level cuts (`SpecEncoder.choices`).
+            temporal: the options lie along time windows (``cumulative`` applies).
 
         Returns:
             the binaries of each option (aligned with its times), or None when no binary was
@@ -422,9 +434,42 @@ class SpecEncoder:
         order = np.argsort(owners_flat, kind="stable")
         rows_of = np.flatnonzero(multi)
         self._choice_rows(counts[rows_of], cols_flat[order], acts.take(rows_of))
+        if self.cumulative and temporal and top:  # by instance, then option, then time
+            self._cumulative_binaries(owners_flat[order], cols_flat[order],
+                                      kind=f"{kind}-cumulative")
         if top:
             self.choices.append(Choice(node=node, cols=cols_flat, instance=owners_flat))
         return per_option
+
+    def _cumulative_binaries(self, owner: np.ndarray, z: np.ndarray, kind: str) -> None:
+        """Binary running sums of a choice's binaries ``z`` (grouped by ``owner``, in order).
+
+        ``g_j = z_first + ... + z_j`` for every element but the last of its instance (whose
+        sum is the activation, already a row). Exact, since at most one ``z`` of an instance
+        is 1; each ``g_j`` is a branching variable that splits the instance's options in two
+        ("a goal before this one, or not"). The sums are written out in full rather than as a
+        chain ``g_j = g_{j-1} + z_j``: same LP, but HiGHS's presolve and cuts do much better
+        with them (narrow-passage T = 50, max-rho: 1 920 nodes chained, 113 written out,
+        1 021 without the sums); they are only made for root-level choices (one or a few
+        instances), so their ``n^2 / 2`` nonzeros stay small.
+        """
+        n = z.shape[0]
+        last = np.r_[owner[1:] != owner[:-1], True]
+        inner = np.flatnonzero(~last)
+        if inner.size == 0:
+            return
+        g = self.b.binaries(inner.size, kind=kind)
+        self.stats.add_binaries(kind, inner.size)
+        first = np.r_[True, owner[1:] != owner[:-1]]
+        start = np.maximum.accumulate(np.where(first, np.arange(n), 0))[inner]
+        lengths = inner - start + 1
+        row = np.repeat(np.arange(inner.size), lengths)
+        elem = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+        members = np.repeat(start, lengths) + elem
+        self.b.add_rows(np.concatenate([row, np.arange(inner.size)]),
+                        np.concatenate([z[members], g]),
+                        np.concatenate([np.ones(row.size), -np.ones(inner.size)]),
+                        np.zeros(inner.size), np.zeros(inner.size))
 
     def _interval(self, formula: Formula) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds ``(T+1,)`` of the formula's robustness over the bounds."""

@@ -65,7 +65,8 @@ def build_model(
     big_m: str | float | None = None, horizon: int | None = None,
     input_weight: float | None = None, encoding: str = "strong", reachability: bool = True,
     choice_cuts: bool = True, region_hull: bool = False, symmetry_breaking: bool = False,
-    fixed_states: np.ndarray | None = None, eval_times: np.ndarray | None = None,
+    cumulative_choices: bool = False, fixed_states: np.ndarray | None = None,
+    eval_times: np.ndarray | None = None,
     truncate: bool = False, verbose: bool = False, formula_nnf: Formula | None = None,
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
     step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
@@ -83,6 +84,9 @@ def build_model(
             eventually windows and disjunctions (min-input only).
         symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates (the
             chosen face of an obstacle is the first one that holds).
+        cumulative_choices: binary running sums over the options of root-level eventually
+            windows, for branch and bound to split a window in halves (see
+            `planners.encoding.SpecEncoder`).
         fixed_states: ``(k, n)`` leading states fixed (default: just ``x0``).
         eval_times: signal indices at which the spec must hold (default ``[0]``).
         truncate: truncated semantics at the horizon's end instead of an error.
@@ -117,7 +121,8 @@ def build_model(
             objective=opts.objective, rho_min=opts.rho_min, input_weight=opts.input_weight,
             big_m=opts.big_m, reachability=reachability, encoding=encoding,
             eval_times=times, truncate=truncate, choice_cuts=choice_cuts,
-            region_hull=region_hull, symmetry_breaking=symmetry_breaking, verbose=verbose,
+            region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+            cumulative_choices=cumulative_choices, verbose=verbose,
             requirements=requirements, step_bounds=step_bounds,
         )
     except ValueError as exc:
@@ -134,7 +139,8 @@ def plan_milp(
     input_weight: float | None = None,
     warm_start: Plan | np.ndarray | str | None = None, encoding: str = "strong",
     reachability: bool = True, choice_cuts: bool = True,
-    region_hull: bool = False, symmetry_breaking: bool = False, polish: bool = True,
+    region_hull: bool = False, symmetry_breaking: bool = False,
+    cumulative_choices: bool = False, polish: bool = True,
     diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = False,
     verbose: bool = False,
 ) -> Plan:
@@ -164,6 +170,7 @@ def plan_milp(
         choice_cuts: value cuts on root-level eventually windows.
         region_hull: perspective rows for region options (min-input).
         symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
+        cumulative_choices: binary running sums over root-level eventually windows.
         polish: fix the binaries and re-solve the LP after the MIP (exact 0/1 binaries).
         diagnose: on infeasibility, re-solve max-rho to name the failing sub-specification.
         lazy: lazy row generation for root conjuncts ``G[a,b] psi`` with a branching body
@@ -207,6 +214,7 @@ def plan_milp(
         warm_start=inputs0, polish=polish, improve_warm_start=True)
     encode_kwargs = dict(reachability=reachability, choice_cuts=choice_cuts,
                          region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+                         cumulative_choices=cumulative_choices,
                          verbose=verbose)
     if tighten and inputs0 is not None and opts.objective == "min-input" and encoding == "strong":
         plan = _plan_tightened(sc, inputs0, encode_kwargs, solve_kwargs, diagnose=diagnose)

@@ -504,7 +504,8 @@ def build_milp(
     objective: str = "min-input", rho_min: float = 0.0, input_weight: float = 0.0,
     big_m: str | float = "tight", reachability: bool = True, encoding: str = "strong",
     eval_times: np.ndarray | None = None, truncate: bool = False, choice_cuts: bool = True,
-    region_hull: bool = False, symmetry_breaking: bool = False, verbose: bool = False,
+    region_hull: bool = False, symmetry_breaking: bool = False,
+    cumulative_choices: bool = False, verbose: bool = False,
     rho_bounds: tuple[float, float] | None = None,
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
     step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
@@ -531,6 +532,8 @@ def build_milp(
         region_hull: perspective rows for region options of choices (see
             `planners.encoding.SpecEncoder`; min-input only).
         symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
+        cumulative_choices: binary running sums over the options of root-level windows
+            (`planners.encoding.SpecEncoder` ``cumulative``).
         rho_bounds: bounds of the robustness column to use instead of those computed from the
             state bounds (the value-cut sub-models use their parent's).
         requirements: further ``(formula in NNF, signal indices)`` pairs that must hold (with
@@ -665,11 +668,13 @@ def build_milp(
             rho_col = int(b.add_cols(1, lo_b, hi_b, cost=-1.0, kind="rho")[0])
             encoder = SpecEncoder(b, signal, margin=0.0, rho_col=rho_col, rho_lower=lo_b,
                                   rho_upper=hi_b, big_m=big_m, truncate=truncate,
-                                  symmetry_breaking=symmetry_breaking)
+                                  symmetry_breaking=symmetry_breaking,
+                                  cumulative=cumulative_choices)
         else:
             encoder = SpecEncoder(b, signal, margin=rho_min, big_m=big_m, truncate=truncate,
                                   region_hull=region_hull,
-                                  symmetry_breaking=symmetry_breaking)
+                                  symmetry_breaking=symmetry_breaking,
+                                  cumulative=cumulative_choices)
     else:
         const_m = 1000.0 if big_m == "tight" else float(big_m)
         if objective == "max-rho":

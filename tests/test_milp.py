@@ -174,6 +174,10 @@ def test_binary_counts_per_operator():
     stats = model.info.stats.binaries
     assert stats == {"eventually": 3, "or": 8}
     assert model.size.n_binary == 11
+    # with running sums the root window's 3 options also get 2 (`cumulative_choices`)
+    summed = build_model(sc, reachability=False, cumulative_choices=True)
+    assert summed.info.stats.binaries == {"eventually": 3, "eventually-cumulative": 2, "or": 8}
+    assert summed.size.n_binary == 13
     # stlpy's standard encoding: one binary per predicate and time.
     standard = build_model(sc, encoding="standard")
     assert standard.size.n_binary == 3 + 2 * 4
@@ -182,6 +186,41 @@ def test_binary_counts_per_operator():
 def test_one_step_window_needs_no_binary():
     model = build_model(integrator(Eventually(ge(2.0), 3, 3)))
     assert model.size.n_binary == 0
+
+
+def _columns_of(model, kind: str) -> np.ndarray:
+    codes = [c for c, name in model.arrays.kind_names.items() if name == kind]
+    return np.flatnonzero(np.isin(model.arrays.col_kind, codes))
+
+
+@pytest.mark.parametrize("spec", [
+    Eventually(ge(2.5), 0, 6),
+    # a disjunction of eventualities: one choice over (operand, time), operand-major
+    Or((Eventually(ge(4.5), 0, 6), Eventually(le(-2.5), 1, 6))),
+])
+def test_cumulative_sums_are_the_running_sums_of_the_window(spec):
+    sc = integrator(spec, horizon=6)
+    model = build_model(sc, reachability=False, choice_cuts=False, cumulative_choices=True)
+    z = _columns_of(model, "or" if isinstance(spec, Or) else "eventually")
+    g = _columns_of(model, ("or" if isinstance(spec, Or) else "eventually") + "-cumulative")
+    assert g.size == z.size - 1 > 0
+    assert model.integer_cols.size == z.size + g.size  # both binary
+    sol = model.solve()
+    assert sol.status == PlanStatus.OPTIMAL
+    np.testing.assert_allclose(sol.values[g], np.cumsum(sol.values[z])[:-1], atol=1e-9)
+    plain = build_model(sc, reachability=False, choice_cuts=False)
+    assert _columns_of(plain, "eventually-cumulative").size == 0
+    assert _columns_of(plain, "or-cumulative").size == 0
+    assert plain.solve().objective == pytest.approx(sol.objective, abs=1e-9)
+
+
+def test_cumulative_sums_only_for_root_windows():
+    # G F: one window per time of the always; their sums would cost n^2/2 nonzeros each
+    sc = integrator(Always(Eventually(ge(1.0), 0, 3), 0, 3), horizon=6)
+    model = build_model(sc, reachability=False, cumulative_choices=True)
+    assert "eventually-cumulative" not in model.info.stats.binaries
+    plan = plan_milp(sc, cumulative_choices=True)
+    check_plan(plan, sc)
 
 
 def test_reachability_drops_unreachable_window_steps():
@@ -203,6 +242,10 @@ def test_go_to_goal_model_size():
     plain = build_model(sc, choice_cuts=False, reachability=False)
     assert plain.info.stats.binaries == {"or": 4 * 200, "eventually": 51}
     assert plain.size.n_binary == 851
+    # and the window's 50 running sums
+    summed = build_model(sc, choice_cuts=False, reachability=False, cumulative_choices=True)
+    assert summed.info.stats.binaries == {"or": 4 * 200, "eventually": 51,
+                                          "eventually-cumulative": 50}
     # Early steps cannot reach the obstacle's margin box: those disjunctions need no binary.
     model = build_model(sc, choice_cuts=False)
     assert model.info.stats.binaries["eventually"] == 51

@@ -117,7 +117,8 @@ def test_random_formulas_formulation_options_keep_the_optimum(formula, x0):
         return
     sc = scenario(formula, T, x0, "min-input", best / 2)
     plain = plan_milp(sc, mip_rel_gap=1e-8, choice_cuts=False)
-    for options in ({"symmetry_breaking": True}, {"region_hull": True}, {"choice_cuts": True}):
+    for options in ({"symmetry_breaking": True}, {"region_hull": True}, {"choice_cuts": True},
+                    {"cumulative_choices": True}):
         plan = plan_milp(sc, mip_rel_gap=1e-8, **options)
         assert plan.exact_rho >= best / 2 - TOL
         assert plan.objective == pytest.approx(plain.objective, rel=1e-6, abs=1e-6), options

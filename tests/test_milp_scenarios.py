@@ -71,6 +71,7 @@ def test_formulation_options_keep_the_optimum(name):
     variants = [
         {"choice_cuts": False},
         {"symmetry_breaking": True},
+        {"cumulative_choices": True},
         {"reachability": False},
         {"big_m": 1000.0},
         {"encoding": "standard"},
