@@ -138,7 +138,7 @@ def plan_milp(
     mip_rel_gap: float | None = None, mip_abs_gap: float | None = None,
     input_weight: float | None = None,
     warm_start: Plan | np.ndarray | str | None = None, encoding: str = "strong",
-    reachability: bool = True, choice_cuts: bool = True,
+    reachability: bool = True, choice_cuts: bool | None = None,
     region_hull: bool = False, symmetry_breaking: bool = False,
     cumulative_choices: bool = False, polish: bool = True,
     diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = False,
@@ -167,7 +167,10 @@ def plan_milp(
             ``info["warm_start"]``, not in ``solve_time``.
         encoding: ``"strong"`` or ``"standard"`` (stlpy-style baseline).
         reachability: per-step reachable-state bounds for big-M.
-        choice_cuts: value cuts on root-level eventually windows.
+        choice_cuts: value cuts on root-level eventually windows (one LP per option at build
+            time). None: on, except for max-rho with a warm start, where the warm start and
+            the LP bound usually settle the problem at the root and the cuts' LPs and rows
+            only cost time.
         region_hull: perspective rows for region options (min-input).
         symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
         cumulative_choices: binary running sums over root-level eventually windows.
@@ -212,6 +215,13 @@ def plan_milp(
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
         mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
         warm_start=inputs0, polish=polish, improve_warm_start=True)
+    if choice_cuts is None:
+        # Max-rho from a warm start, cuts on -> off (gradient start, 1 thread): narrow-passage
+        # T = 21 0.10 -> 0.07 s, go-to-goal T = 40 0.72 -> 0.20 s, narrow-passage T = 50
+        # 0.14 -> 0.07 s, either-or T = 50 0.63 -> 0.28 s (its 92 LPs alone: 0.44 s). Cold,
+        # they pay (either-or T = 50: 15.0 -> 5.0 s), and min-input proofs need their bound
+        # (go-to-goal T = 200 with tightening: solve 50 -> 41 s).
+        choice_cuts = inputs0 is None or opts.objective != "max-rho"
     encode_kwargs = dict(reachability=reachability, choice_cuts=choice_cuts,
                          region_hull=region_hull, symmetry_breaking=symmetry_breaking,
                          cumulative_choices=cumulative_choices,

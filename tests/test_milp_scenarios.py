@@ -104,6 +104,22 @@ def test_value_cuts_close_the_goal_window_at_the_root():
     assert plan.info["choice_cuts"]["options"] == 51
 
 
+def test_value_cuts_by_default_except_for_warm_started_max_rho():
+    sc = small("go-to-goal")
+    cold = plan_milp(sc.with_options(objective="max-rho"))
+    assert cold.info["choice_cuts"]["options"] > 0
+    # from a warm start a max-rho plan skips them (the root settles it; their LPs cost time)
+    warm = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold)
+    recheck(warm, sc)
+    assert warm.info["choice_cuts"] is None
+    assert warm.objective == pytest.approx(cold.objective, abs=1e-6)
+    asked = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold, choice_cuts=True)
+    assert asked.info["choice_cuts"]["options"] > 0
+    # a min-input proof needs the bound they give: kept with a warm start
+    plan = plan_milp(sc)
+    assert plan_milp(sc, warm_start=plan).info["choice_cuts"]["options"] > 0
+
+
 def test_region_roles_and_figure(tmp_path):
     sc = load_scenario("go-to-goal")
     assert region_roles(sc.formula, list(sc.regions)) == {"obstacle": "obstacle",
