@@ -454,13 +454,13 @@ class SpecEncoder:
         instances), so their ``n^2 / 2`` nonzeros stay small.
         """
         n = z.shape[0]
-        last = np.r_[owner[1:] != owner[:-1], True]
-        inner = np.flatnonzero(~last)
+        change = owner[1:] != owner[:-1]
+        inner = np.flatnonzero(~np.r_[change, True])  # all but the last of each instance
         if inner.size == 0:
             return
         g = self.b.binaries(inner.size, kind=kind)
         self.stats.add_binaries(kind, inner.size)
-        first = np.r_[True, owner[1:] != owner[:-1]]
+        first = np.r_[True, change]
         start = np.maximum.accumulate(np.where(first, np.arange(n), 0))[inner]
         lengths = inner - start + 1
         row = np.repeat(np.arange(inner.size), lengths)

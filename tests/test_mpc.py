@@ -136,14 +136,14 @@ def test_lazy_activation_is_exact(corner_runs):
     # Each step solves the same problem as long as the two closed loops agree so far, and then
     # the optima must agree. Where a step's optimum is not unique the two may apply different
     # (equally cheap) inputs and the loops part: the step before that must be such a tie.
+    assert lazy.n_steps == full.n_steps
     same = np.all(np.abs(lazy.states - full.states) <= 1e-5, axis=1)
     shared = int(np.argmin(same)) if not same.all() else same.size  # states 0..shared-1 agree
-    steps = min(shared, lazy.n_steps, full.n_steps)
+    steps = min(shared, lazy.n_steps)
     assert steps >= lazy.n_steps // 3, steps
     np.testing.assert_allclose(lazy.times.objective[:steps], full.times.objective[:steps],
                                rtol=1e-4, atol=1e-5)
     if shared < same.size:
-        assert lazy.n_steps == full.n_steps
         np.testing.assert_allclose(lazy.times.objective[shared - 1],
                                    full.times.objective[shared - 1], rtol=1e-6, atol=1e-6)
     # ... while solving far fewer MIPs.
