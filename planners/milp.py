@@ -14,7 +14,9 @@ of `stljax.robustness`. The model is built in one `highspy` ``passModel`` call
 (`planners.milp_model`); `build_model` returns it for callers that re-solve with changed
 bounds (the receding-horizon MPC). Long always-conjuncts are generated lazily
 (`planners.milp_lazy`); a min-input warm start that meets the spec bounds the cost and, through
-it, the states of every step (`planners.milp_tighten`).
+it, the states of every step (`planners.milp_tighten`). From rest, a min-input reach-avoid goal
+is required at the end of its window only, which keeps the optimal cost and drops the window's
+binaries (`planners.milp_waiting`).
 
 Failures are explicit: a specification that cannot be met raises `InfeasibleSpecError` naming
 the sub-formula and window that attain the best achievable robustness (found by re-solving the
@@ -46,11 +48,14 @@ from planners.milp_model import MilpModel
 from planners.milp_model import MilpSolution
 from planners.milp_model import build_milp
 from planners.milp_tighten import solve_tightened
+from planners.milp_waiting import WaitingReduction
+from planners.milp_waiting import waiting_reduction
 from planners.plan import Plan
 from planners.plan import PlanStatus
 from planners.scenario import Scenario
 from stljax.formula import Formula
 from stljax.formula import nnf
+from stljax.formula import predicates
 from stljax.printing import to_string
 
 ENCODINGS = ("strong", "standard")
@@ -142,7 +147,7 @@ def plan_milp(
     region_hull: bool = False, symmetry_breaking: bool = False,
     cumulative_choices: bool = False, polish: bool = True,
     diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = False,
-    verbose: bool = False,
+    waiting: bool = True, verbose: bool = False,
 ) -> Plan:
     """Plan open loop over the whole horizon with HiGHS (see the module docstring).
 
@@ -185,10 +190,15 @@ def plan_milp(
             model (no lazy rows) from it, and tighten again when the incumbent improves; the
             rounds are in ``info["tighten"]``, their LPs count in ``solve_time``. Without
             such a warm start it does nothing. Off by default: it pays off on long horizons
-            (Go-To-Goal T = 200: 30-37 s instead of 46 s) and from a nearly optimal warm start
+            (Go-To-Goal T = 200 from the gradient planner's plan: 4.8 s in all, gradient
+            included, against 23.5 s cold) and from a nearly optimal warm start
             (a re-plan), but from a poor one on mid sizes the full model's rounds can take
             longer than the lazy rows (T = 80 from an MPC plan at 3.7x the optimal cost: 17 s
             instead of 5 s).
+        waiting: where the waiting dominance applies (min-input from rest, invariants and one
+            eventually of a state formula: `planners.milp_waiting`), require the goal at the
+            end of its window only (the same optimal cost; warm starts are delayed to match);
+            ``info["waiting"]`` says so. False encodes the window as given.
         verbose: HiGHS console output.
 
     Returns:
@@ -210,6 +220,19 @@ def plan_milp(
     inputs0 = None
     if warm_start is not None:
         inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
+    spec_nnf = nnf(sc.formula)
+    reduction = None
+    if waiting and encoding == "strong":
+        system = sc.system
+        reduction = waiting_reduction(
+            spec_nnf, objective=opts.objective, A=system.A, B=system.B, D=system.D, x0=sc.x0,
+            input_lower=sc.input_lower, input_upper=sc.input_upper, n_fixed=1,
+            horizon=sc.horizon)
+    if reduction is not None:
+        spec_nnf = reduction.formula
+        if inputs0 is not None:
+            inputs0 = reduction.shift(inputs0, sc.x0, sc.system.A, sc.system.B, sc.system.C,
+                                      float(opts.rho_min))
     solve_kwargs = dict(
         threads=opts.threads,
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
@@ -227,24 +250,26 @@ def plan_milp(
                          cumulative_choices=cumulative_choices,
                          verbose=verbose)
     if tighten and inputs0 is not None and opts.objective == "min-input" and encoding == "strong":
-        plan = _plan_tightened(sc, inputs0, encode_kwargs, solve_kwargs, diagnose=diagnose)
+        plan = _plan_tightened(sc, spec_nnf, inputs0, encode_kwargs, solve_kwargs,
+                               diagnose=diagnose)
         if plan is not None:
-            return _with_seed(plan, seed_info)
+            return _with_seed(plan, seed_info, reduction)
     if lazy is not False and encoding == "strong":
         lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
-        base, parts = split_lazy(nnf(sc.formula), sc.horizon,
-                                 min_instances=lazy_options.min_instances)
+        base, parts = split_lazy(spec_nnf, sc.horizon, min_instances=lazy_options.min_instances)
         if parts:
-            return _with_seed(_plan_lazy(sc, base, parts, lazy_options, encode_kwargs,
-                                         solve_kwargs, diagnose=diagnose), seed_info)
+            return _with_seed(_plan_lazy(sc, spec_nnf, base, parts, lazy_options, encode_kwargs,
+                                         solve_kwargs, diagnose=diagnose), seed_info,
+                              reduction)
     start = time.perf_counter()
-    model = build_model(sc, encoding=encoding, **encode_kwargs)
+    model = build_model(sc, encoding=encoding, formula_nnf=spec_nnf, **encode_kwargs)
     build_time = time.perf_counter() - start
     solution = model.solve(time_limit=opts.time_limit, **solve_kwargs)
     if solution.values is None:
         _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
                    threads=opts.threads, encoding=encoding, verbose=verbose)
-    return _with_seed(plan_from_solution(model, sc, solution, build_time=build_time), seed_info)
+    return _with_seed(plan_from_solution(model, sc, solution, build_time=build_time), seed_info,
+                      reduction)
 
 
 #: The gradient planner's options for ``plan_milp(warm_start="gradient")``: stop at the first
@@ -293,30 +318,50 @@ def _mpc_seed(sc: Scenario, start: float) -> tuple[np.ndarray, dict]:
                     "status": run.status.name, "compile_time": 0.0}
 
 
-def _with_seed(plan: Plan, seed_info: dict | None) -> Plan:
-    if seed_info is None:
-        return plan
-    return dataclasses.replace(plan, info=dict(plan.info, warm_start=seed_info))
+def _with_seed(plan: Plan, seed_info: dict | None, reduction: WaitingReduction | None) -> Plan:
+    info = dict(plan.info)
+    if seed_info is not None:
+        info["warm_start"] = seed_info
+    if reduction is not None:
+        info["waiting"] = reduction.summary()
+    return dataclasses.replace(plan, info=info)
 
 
-def _plan_tightened(sc: Scenario, inputs0: np.ndarray, encode_kwargs: dict, solve_kwargs: dict,
-                    *, diagnose: bool) -> Plan | None:
+#: HiGHS options of the tightened solves, which start from an incumbent near the optimum
+#: within tight bounds: no RINS/RENS sub-MIPs, which spent 4.2 of 5.7 s looking for better
+#: plans (Go-To-Goal T = 200, goal at its window's end, bounds from a 1.681 plan, 1 thread:
+#: 6.0 s with them, 2.0 s without).
+TIGHTENED_HIGHS_OPTIONS = {"mip_heuristic_run_rins": False, "mip_heuristic_run_rens": False}
+
+
+def read_coordinates(formula: Formula, C: np.ndarray) -> np.ndarray:
+    """The state coordinates that the predicates of ``formula`` read through ``y = C x``."""
+    channels = sorted({c for p in predicates(formula) for c in p.channels})
+    if not channels:
+        return np.zeros(0, np.int64)
+    return np.flatnonzero(np.any(np.asarray(C)[channels] != 0.0, axis=0))
+
+
+def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray, encode_kwargs: dict,
+                    solve_kwargs: dict, *, diagnose: bool) -> Plan | None:
     """`plan_milp` by objective-cutoff bound tightening from a warm start
-    (`planners.milp_tighten.solve_tightened`); None when the warm start misses the spec."""
+    (`planners.milp_tighten.solve_tightened`) for the specification ``spec_nnf``; None when
+    the warm start misses it."""
     opts = sc.options
 
     def build(bounds):
         step = None if bounds is None else (bounds.lower, bounds.upper)
-        return build_model(sc, step_bounds=step, **encode_kwargs)
+        return build_model(sc, step_bounds=step, formula_nnf=spec_nnf, **encode_kwargs)
 
     def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
         # solve_tightened starts from the polished warm start, then from HiGHS's incumbents:
         # no second polish per round
-        return model.solve(time_limit=seconds, **dict(solve_kwargs, warm_start=inputs,
-                                                       improve_warm_start=False))
+        return model.solve(time_limit=seconds, options=TIGHTENED_HIGHS_OPTIONS,
+                           **dict(solve_kwargs, warm_start=inputs, improve_warm_start=False))
 
     result = solve_tightened(build, solve, inputs0, time_limit=opts.time_limit,
-                             threads=opts.threads or 2)
+                             threads=opts.threads or 2,
+                             coordinates=read_coordinates(spec_nnf, sc.system.C))
     if result is None:
         return None
     solution = result.solution
@@ -329,10 +374,12 @@ def _plan_tightened(sc: Scenario, inputs0: np.ndarray, encode_kwargs: dict, solv
     return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
 
 
-def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
-               encode_kwargs: dict, solve_kwargs: dict, *, diagnose: bool) -> Plan:
-    """`plan_milp` by lazy row generation (`planners.milp_lazy.solve_lazy`); ``sc`` carries
-    every option, the keyword dicts are `build_model`'s and `MilpModel.solve`'s."""
+def _plan_lazy(sc: Scenario, spec_nnf: Formula, base: Formula, parts,
+               lazy_options: LazyOptions, encode_kwargs: dict, solve_kwargs: dict, *,
+               diagnose: bool) -> Plan:
+    """`plan_milp` by lazy row generation (`planners.milp_lazy.solve_lazy`) for the
+    specification ``spec_nnf`` (split into ``base`` and ``parts``); ``sc`` carries every
+    option, the keyword dicts are `build_model`'s and `MilpModel.solve`'s."""
     opts = sc.options
 
     def build(requirements):
@@ -354,7 +401,8 @@ def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
         out_of_time = (result.rounds < lazy_options.max_rounds
                        and solution.status is not PlanStatus.INFEASIBLE)
         if out_of_time and solve_kwargs["warm_start"] is not None:
-            return _plan_from_warm_start(sc, result, parts, encode_kwargs, solve_kwargs)
+            return _plan_from_warm_start(sc, spec_nnf, result, parts, encode_kwargs,
+                                         solve_kwargs)
         if solution.values is None:
             _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
                        threads=opts.threads, encoding="strong",
@@ -380,8 +428,8 @@ def _plan_lazy(sc: Scenario, base: Formula, parts, lazy_options: LazyOptions,
 WARM_START_FALLBACK_SECONDS = 1.0
 
 
-def _plan_from_warm_start(sc: Scenario, result, parts, encode_kwargs: dict,
-                          solve_kwargs: dict) -> Plan:
+def _plan_from_warm_start(sc: Scenario, spec_nnf: Formula, result, parts,
+                          encode_kwargs: dict, solve_kwargs: dict) -> Plan:
     """Lazy rounds ran out of time with a warm start given: the full model (every instance),
     started from the warm start, returns it -- or better -- as the time-limit incumbent.
 
@@ -393,7 +441,7 @@ def _plan_from_warm_start(sc: Scenario, result, parts, encode_kwargs: dict,
     `WARM_START_FALLBACK_SECONDS` plus the build.
     """
     start = time.perf_counter()
-    model = build_model(sc, **encode_kwargs)
+    model = build_model(sc, formula_nnf=spec_nnf, **encode_kwargs)
     build_time = time.perf_counter() - start
     solution = model.solve(time_limit=WARM_START_FALLBACK_SECONDS, **solve_kwargs)
     if solution.values is None:

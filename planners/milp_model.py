@@ -163,7 +163,8 @@ class MilpSolution:
         status: mapped `PlanStatus`; model_status: HiGHS's own name.
         values: ``(n_cols,)`` column values, or None when there is no feasible solution.
         objective: objective value (None without a solution).
-        mip_gap: relative gap reported by HiGHS; dual_bound: its bound on the objective.
+        mip_gap: relative gap reported by HiGHS; dual_bound: its bound on the objective (an
+            LP's optimal objective when the model has no binaries).
         solve_time: seconds in HiGHS (warm-start completion, MIP, polish LP); node_count:
             branch-and-bound nodes; polished: the final LP polish ran; warm_start_used: whether a
             given warm start was feasible and passed to HiGHS (None: none given);
@@ -349,8 +350,11 @@ class MilpModel:
         values = np.array(h.getSolution().col_value) if has_solution else None
         mip = self.integer_cols.size > 0
         gap = float(info.mip_gap) if mip and has_solution else None
-        bound = float(info.mip_dual_bound) if mip else None
         objective = float(info.objective_function_value) if has_solution else None
+        if mip:
+            bound = float(info.mip_dual_bound)
+        else:  # an LP solved to optimality is its own bound
+            bound = objective if status == highspy.HighsModelStatus.kOptimal else None
         nodes = int(info.mip_node_count) if mip else 0
         polished = False
         if polish and mip and values is not None:

@@ -58,14 +58,17 @@ class StepBounds:
     seconds: float
 
 
-def tighten_state_bounds(model: MilpModel, cost: float, *, threads: int = 2) -> StepBounds:
-    """Bounds of every state per step over the LP relaxation of ``model`` with cost <= ``cost``.
+def tighten_state_bounds(model: MilpModel, cost: float, *, threads: int = 2,
+                         coordinates: np.ndarray | None = None) -> StepBounds:
+    """Bounds of the states per step over the LP relaxation of ``model`` with cost <= ``cost``.
 
     Args:
         model: a built model (minimisation; its objective is the cost).
         cost: an upper bound of the optimal objective, e.g. the cost of a plan that meets the
             spec.
         threads: worker threads (one HiGHS instance each).
+        coordinates: the state coordinates to bound (default: all); the others keep the
+            model's bounds.
     """
     start = time.perf_counter()
     layout = model.layout
@@ -73,7 +76,8 @@ def tighten_state_bounds(model: MilpModel, cost: float, *, threads: int = 2) -> 
     xs = layout.state_cols
     lower, upper = model.col_lower[xs].copy(), model.col_upper[xs].copy()
     steps = np.arange(layout.n_fixed, xs.shape[0])
-    jobs = [(int(d), sign) for d in range(xs.shape[1]) for sign in (1.0, -1.0)]
+    dims = range(xs.shape[1]) if coordinates is None else np.asarray(coordinates, np.int64)
+    jobs = [(int(d), sign) for d in dims for sign in (1.0, -1.0)]
     n_workers = max(1, min(int(threads), len(jobs)))
     batches = [jobs[i::n_workers] for i in range(n_workers)]
 
@@ -153,6 +157,7 @@ def solve_tightened(
     build: Callable[[StepBounds | None], MilpModel],
     solve: Callable[[MilpModel, float | None, np.ndarray], MilpSolution],
     warm_start: np.ndarray, *, time_limit: float | None, threads: int = 2,
+    coordinates: np.ndarray | None = None,
 ) -> TightenedSolve | None:
     """Solve a min-input model from a warm start, tightening the bounds with each incumbent.
 
@@ -167,6 +172,7 @@ def solve_tightened(
         warm_start: ``(N_u, m)`` inputs of a plan.
         time_limit: seconds for all rounds (None: no limit).
         threads: worker threads of the bound LPs.
+        coordinates: the state coordinates to bound (`tighten_state_bounds`).
     """
     start = time.perf_counter()
 
@@ -185,7 +191,7 @@ def solve_tightened(
     rounds: list[dict] = []
     solve_time = 0.0
     for r in range(MAX_ROUNDS):
-        bounds = tighten_state_bounds(model, cost, threads=threads)
+        bounds = tighten_state_bounds(model, cost, threads=threads, coordinates=coordinates)
         solve_time += bounds.seconds
         if not bounds.infeasible:
             build_start = time.perf_counter()

@@ -98,7 +98,7 @@ def test_value_cuts_close_the_goal_window_at_the_root():
     # bound is the cheapest reachable window time and no branching is needed.
     sc = dataclasses.replace(load_scenario("go-to-goal"),
                              spec="ev_[15,20](X(1:2,t) in goal)")
-    plan = plan_milp(sc, horizon=200)
+    plan = plan_milp(sc, horizon=200, waiting=False)  # the window as given, not its end
     recheck(plan, sc)
     assert plan.info["node_count"] <= 1
     assert plan.info["choice_cuts"]["options"] == 51
@@ -115,9 +115,10 @@ def test_value_cuts_by_default_except_for_warm_started_max_rho():
     assert warm.objective == pytest.approx(cold.objective, abs=1e-6)
     asked = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold, choice_cuts=True)
     assert asked.info["choice_cuts"]["options"] > 0
-    # a min-input proof needs the bound they give: kept with a warm start
-    plan = plan_milp(sc)
-    assert plan_milp(sc, warm_start=plan).info["choice_cuts"]["options"] > 0
+    # a min-input proof needs the bound they give: kept with a warm start (with the window
+    # as given: from rest the waiting reduction leaves no window to cut)
+    plan = plan_milp(sc, waiting=False)
+    assert plan_milp(sc, warm_start=plan, waiting=False).info["choice_cuts"]["options"] > 0
 
 
 def test_region_roles_and_figure(tmp_path):

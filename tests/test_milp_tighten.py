@@ -59,6 +59,20 @@ def test_bounds_contain_every_plan_within_the_cutoff(scenario, cold):
     np.testing.assert_allclose(again.upper, bounds.upper, atol=1e-7)
 
 
+def test_bounds_of_chosen_coordinates_only(scenario, cold):
+    # the positions alone (what the spec reads): half the LPs, the same position bounds, the
+    # velocities keep the model's box
+    model = build_model(scenario)
+    every = tighten_state_bounds(model, cold.objective * 1.05, threads=1)
+    some = tighten_state_bounds(model, cold.objective * 1.05, threads=1, coordinates=[0, 1])
+    assert some.lps == 1 + 2 * 2 * (model.layout.state_cols.shape[0] - 1)
+    np.testing.assert_allclose(some.lower[:, :2], every.lower[:, :2], atol=1e-7)
+    np.testing.assert_allclose(some.upper[:, :2], every.upper[:, :2], atol=1e-7)
+    velocities = model.layout.state_cols[:, 2:]
+    np.testing.assert_array_equal(some.lower[:, 2:], model.col_lower[velocities])
+    np.testing.assert_array_equal(some.upper[:, 2:], model.col_upper[velocities])
+
+
 def test_a_cutoff_below_the_relaxation_is_reported_infeasible(scenario):
     model = build_model(scenario)
     bounds = tighten_state_bounds(model, -1.0, threads=1)  # sum |u| cannot be negative

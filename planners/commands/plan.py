@@ -137,6 +137,10 @@ def summary_table(scenario, plan) -> str:
                          f"({r['bounds_seconds']:.2f} s of LPs, solve {r['solve_seconds']:.2f} s)"
                          for r in tighten["rounds"])
         rows.insert(8, ("bounds", text))
+    waiting = plan.info.get("waiting")
+    if waiting:
+        rows.insert(8, ("goal", f"{waiting['goal']} required at step {waiting['goal_time']} "
+                                "(waiting at rest is free: the same optimum)"))
     seed = plan.info.get("warm_start")
     if seed:
         used = plan.info.get("warm_start_used")
