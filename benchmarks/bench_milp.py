@@ -329,7 +329,8 @@ def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None)
     """`plan_milp` (min-input) cold (lazy rows where they apply), and warm-started with and
     without objective-cutoff bound tightening, from the gradient planner's first plan and from
     the cold optimum (a re-plan) (``--tighten NAME ...``): wall times, the gradient plan's
-    included (compiled beforehand; its compilation printed apart)."""
+    included (compiled beforehand; its compilation printed apart). Every run uses the waiting
+    reduction where it applies (`planners.milp_waiting`), one run shows the same without it."""
     from planners.gradient import GradientOptions
     from planners.gradient import plan_gradient
     from planners.milp import GRADIENT_WARM_START
@@ -344,6 +345,8 @@ def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None)
         for label, extra in (("cold", {}),
                              ("gradient + tightening", {"warm_start": "gradient",
                                                         "tighten": True}),
+                             ("  same, window as given", {"warm_start": "gradient",
+                                                          "tighten": True, "waiting": False}),
                              ("gradient, no tightening", {"warm_start": "gradient"}),
                              ("re-plan + tightening", {"warm_start": "cold", "tighten": True}),
                              ("re-plan, no tightening", {"warm_start": "cold"})):
