@@ -231,8 +231,7 @@ def plan_milp(
     if reduction is not None:
         spec_nnf = reduction.formula
         if inputs0 is not None:
-            inputs0 = reduction.shift(inputs0, sc.x0, sc.system.A, sc.system.B, sc.system.C,
-                                      float(opts.rho_min))
+            inputs0 = reduction.shift(inputs0, sc.system, sc.x0, float(opts.rho_min))
     solve_kwargs = dict(
         threads=opts.threads,
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,

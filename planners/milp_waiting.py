@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planners.dynamics import LinearSystem
+from planners.dynamics import rollout
 from stljax.formula import Always
 from stljax.formula import And
 from stljax.formula import Eventually
@@ -63,14 +65,14 @@ class WaitingReduction:
         """A JSON-friendly digest for `Plan.info`."""
         return {"goal": str(self.goal), "goal_time": self.goal_time}
 
-    def shift(self, inputs: np.ndarray, states0: np.ndarray, A: np.ndarray, B: np.ndarray,
-              C: np.ndarray, threshold: float) -> np.ndarray:
+    def shift(self, inputs: np.ndarray, system: LinearSystem, x0: np.ndarray,
+              threshold: float) -> np.ndarray:
         """A plan's inputs delayed so that its goal visit falls on `goal_time`.
 
         Args:
-            inputs: ``(N_u, m)`` inputs of a plan from x0.
-            states0: ``(n,)`` x0.
-            A, B, C: dynamics and (input-free) signal map ``y = C x``.
+            inputs: ``(N_u, m)`` inputs of a plan from ``x0``.
+            system: the dynamics (its signal map reads no input: ``y = C x``).
+            x0: ``(n,)`` the initial state.
             threshold: the goal's required robustness (rho_min).
 
         Returns:
@@ -83,14 +85,11 @@ class WaitingReduction:
         from stljax.robustness import robustness_trace
 
         inputs = np.asarray(inputs, float)
-        states = np.empty((inputs.shape[0] + 1, states0.shape[0]))
-        states[0] = states0
-        for t in range(inputs.shape[0]):
-            states[t + 1] = A @ states[t] + B @ inputs[t]
-        first = self.goal.start
-        last = min(self.goal_time, states.shape[0] - 1)
+        states = rollout(system, x0, inputs)
         with jax.enable_x64(True):
-            trace = np.asarray(robustness_trace(self.goal.child, states @ C.T))
+            trace = np.asarray(robustness_trace(self.goal.child, states @ system.C.T))
+        last = min(self.goal_time, states.shape[0] - 1)
+        first = self.goal.start
         visits = np.flatnonzero(trace[first:last + 1] >= threshold - 1e-9)
         if visits.size == 0:
             return inputs

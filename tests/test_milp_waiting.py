@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from planners.commands.plan import summary_table
+from planners.dynamics import rollout
 from planners.milp import plan_milp
 from planners.milp import read_coordinates
 from planners.milp_waiting import waiting_reduction
@@ -90,20 +91,15 @@ def test_shift_delays_the_last_goal_visit_onto_the_window_end(scenario):
     free = plan_milp(scenario, waiting=False)
     reduction = _reduce(scenario)
     sc = scenario
-    shifted = reduction.shift(free.inputs, sc.x0, sc.system.A, sc.system.B, sc.system.C,
-                              sc.options.rho_min)
-    states = [sc.x0]
-    for u in shifted:
-        states.append(sc.system.A @ states[-1] + sc.system.B @ u)
-    signal = np.asarray(states) @ sc.system.C.T
+    shifted = reduction.shift(free.inputs, sc.system, sc.x0, sc.options.rho_min)
+    signal = rollout(sc.system, sc.x0, shifted) @ sc.system.C.T
     with_goal_at_end = robustness(reduction.formula, signal, 0)
     assert float(with_goal_at_end) >= sc.options.rho_min - 1e-6
     assert float(robustness(sc.formula, signal, 0)) >= sc.options.rho_min - 1e-6
     assert np.sum(np.abs(shifted)) <= np.sum(np.abs(free.inputs)) + 1e-9
     # a plan that never visits the goal is returned as it is
     idle = np.zeros_like(free.inputs)
-    assert np.array_equal(reduction.shift(idle, sc.x0, sc.system.A, sc.system.B, sc.system.C,
-                                          sc.options.rho_min), idle)
+    assert np.array_equal(reduction.shift(idle, sc.system, sc.x0, sc.options.rho_min), idle)
 
 
 @pytest.mark.parametrize("spec, x0", [
