@@ -294,7 +294,9 @@ def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
     (``--warm-vs-cold NAME ...``, built-in names at their full horizons or the issue's sizes
     such as ``narrow-passage@21``): best of ``repeat`` wall times, the warm start's completion
     solve included; the gradient plan's own time (compiled, best of ``repeat``) is printed
-    beside them, so ``gradient + warm`` is the end-to-end time of a warm-started plan."""
+    beside them, so ``gradient + warm`` is the end-to-end time of a warm-started plan; the last
+    ratio takes the quicker of cold and ``gradient + warm`` (the gradient planner costs more
+    than a tiny cold solve)."""
     from planners.gradient import GradientOptions
     from planners.gradient import plan_gradient
 
@@ -321,8 +323,10 @@ def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
         print(f"{name:18s} gradient rho {seed.exact_rho:8.4g} in {grad:5.2f} s  "
               f"standard {std:6.2f} s  cold {cold:6.2f} s  warm {warm:6.2f} s  "
               f"speed-up {cold / warm:5.2f}x ({cold / (grad + warm):5.2f}x with the gradient "
-              f"plan; {std / (grad + warm):5.2f}x vs standard)  optima {obj_s:.6g} / "
-              f"{obj_c:.6g} / {obj_w:.6g}", flush=True)
+              f"plan; {std / (grad + warm):5.2f}x vs standard, "
+              f"{std / min(cold, grad + warm):5.2f}x for the quicker of ours)  "
+              f"optima {obj_s:.6g} / {obj_c:.6g} / {obj_w:.6g}",
+              flush=True)
 
 
 def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None) -> None:

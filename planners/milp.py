@@ -14,8 +14,8 @@ of `stljax.robustness`. The model is built in one `highspy` ``passModel`` call
 (`planners.milp_model`); `build_model` returns it for callers that re-solve with changed
 bounds (the receding-horizon MPC). Long always-conjuncts are generated lazily
 (`planners.milp_lazy`); a min-input warm start that meets the spec bounds the cost and, through
-it, the states of every step (`planners.milp_tighten`). From rest, a min-input reach-avoid goal
-is required at the end of its window only, which keeps the optimal cost and drops the window's
+it, the states of every step (`planners.milp_tighten`). From rest, a reach-avoid goal is
+required at the end of its window only, which keeps the optimal cost and drops the window's
 binaries (`planners.milp_waiting`).
 
 Failures are explicit: a specification that cannot be met raises `InfeasibleSpecError` naming
@@ -195,9 +195,9 @@ def plan_milp(
             (a re-plan), but from a poor one on mid sizes the full model's rounds can take
             longer than the lazy rows (T = 80 from an MPC plan at 3.7x the optimal cost: 17 s
             instead of 5 s).
-        waiting: where the waiting dominance applies (min-input from rest, invariants and one
+        waiting: where the waiting dominance applies (from rest, invariants and one
             eventually of a state formula: `planners.milp_waiting`), require the goal at the
-            end of its window only (the same optimal cost; warm starts are delayed to match);
+            end of its window only (the same optimum; warm starts are delayed to match);
             ``info["waiting"]`` says so. False encodes the window as given.
         verbose: HiGHS console output.
 
@@ -225,13 +225,14 @@ def plan_milp(
     if waiting and encoding == "strong":
         system = sc.system
         reduction = waiting_reduction(
-            spec_nnf, objective=opts.objective, A=system.A, B=system.B, D=system.D, x0=sc.x0,
+            spec_nnf, objective=opts.objective, A=system.A, D=system.D, x0=sc.x0,
             input_lower=sc.input_lower, input_upper=sc.input_upper, n_fixed=1,
             horizon=sc.horizon)
     if reduction is not None:
         spec_nnf = reduction.formula
         if inputs0 is not None:
-            inputs0 = reduction.shift(inputs0, sc.system, sc.x0, float(opts.rho_min))
+            threshold = float(opts.rho_min) if opts.objective == "min-input" else None
+            inputs0 = reduction.shift(inputs0, sc.system, sc.x0, threshold)
     solve_kwargs = dict(
         threads=opts.threads,
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,

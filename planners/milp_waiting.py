@@ -1,7 +1,6 @@
 """Waiting dominance: from rest, a reach-avoid goal may be met at the end of its window.
 
-For a min-input problem ``min sum_t |u_t|_1`` whose specification (negation normal form, at
-``t = 0``) is a conjunction of
+For a problem whose specification (negation normal form, at ``t = 0``) is a conjunction of
 
 - state formulas ``psi`` (no temporal operator) and invariants ``G[0,b'] psi``, and
 - exactly one goal ``F[a,b] gamma`` with a state formula ``gamma``,
@@ -11,16 +10,24 @@ box) keeps, waiting is free. Any plan that meets the goal at ``tau in [a, b]`` m
 ``k = b - tau`` steps at ``x0`` and then play its first inputs: every invariant holds at the
 waiting states (they equal ``x_0 = x0``, where the invariants already held) and at the shifted
 ones (each ``x'_t = x_{t-k}`` with ``t - k`` inside the window), the goal holds at ``b``, and
-the cost can only drop (the last ``k`` inputs are cut). So the problem with the goal required
-at ``b`` alone, ``F[b,b] gamma``, has the same optimal cost, and its optima are optima of the
-original problem (its plans are plans of the original one). Its MILP has no window binaries:
-branch and bound no longer multiplies the obstacle proof by the window's witness times
-(Go-To-Goal T = 200: 51 witness times; the lazy MILP with dilation 0 and one thread took 109 s
-with the window, 12 s without).
+the input cost can only drop (the last ``k`` inputs are cut). In robustness terms the
+invariants' robustness cannot drop either (a minimum over a subset of the same values), and
+the goal's robustness at ``b`` is the original one at ``tau``. So with the goal required at
+``b`` alone, ``F[b,b] gamma``:
+
+- min-input ``min sum_t |u_t|_1`` s.t. ``rho >= rho_min`` has the same optimal cost;
+- max-rho ``max rho - lambda sum_t |u_t|_1`` has the same optimal value (the reduced rho is
+  never above the original one, and the delayed optimum attains the original optimum).
+
+The reduced problem's optima are optima of the original one, and its MILP has no window
+binaries: branch and bound no longer multiplies the obstacle proof by the window's witness
+times (Go-To-Goal T = 200: 51 witness times; the lazy MILP with dilation 0 and one thread took
+109 s with the window, 12 s without). The reduced rho of a plan is a lower bound of its exact
+rho (equal at the optimum, to the solver's gaps).
 
 Nothing else is assumed, so the reduction is exact; `waiting_reduction` returns None whenever a
 condition fails (fixed past states, an input term in the signal, a second eventually, a nested
-temporal operator, max-rho, ...).
+temporal operator, ...).
 """
 
 from __future__ import annotations
@@ -66,19 +73,21 @@ class WaitingReduction:
         return {"goal": str(self.goal), "goal_time": self.goal_time}
 
     def shift(self, inputs: np.ndarray, system: LinearSystem, x0: np.ndarray,
-              threshold: float) -> np.ndarray:
+              threshold: float | None) -> np.ndarray:
         """A plan's inputs delayed so that its goal visit falls on `goal_time`.
 
         Args:
             inputs: ``(N_u, m)`` inputs of a plan from ``x0``.
             system: the dynamics (its signal map reads no input: ``y = C x``).
             x0: ``(n,)`` the initial state.
-            threshold: the goal's required robustness (rho_min).
+            threshold: the goal's required robustness (rho_min), or None (max-rho): the
+                plan's best goal robustness in the window.
 
         Returns:
             ``(N_u, m)``: ``k`` zero inputs, then the first ``N_u - k`` of ``inputs``, where
-            ``tau = b - k`` is the plan's last goal visit in the window; ``inputs`` unchanged
-            when it never visits the goal there (it then misses the specification anyway).
+            ``tau = b - k`` is the plan's last goal visit in the window (its last best one for
+            max-rho); ``inputs`` unchanged when it never visits the goal there (it then misses
+            the specification anyway).
         """
         import jax
 
@@ -90,7 +99,10 @@ class WaitingReduction:
             trace = np.asarray(robustness_trace(self.goal.child, states @ system.C.T))
         last = min(self.goal_time, states.shape[0] - 1)
         first = self.goal.start
-        visits = np.flatnonzero(trace[first:last + 1] >= threshold - 1e-9)
+        window = trace[first:last + 1]
+        if threshold is None:  # the best visit, the last one of ties
+            threshold = float(np.max(window, initial=-np.inf))
+        visits = np.flatnonzero(window >= threshold - 1e-9)
         if visits.size == 0:
             return inputs
         k = self.goal_time - (first + int(visits[-1]))
@@ -107,7 +119,7 @@ def is_state_formula(formula: Formula) -> bool:
 
 
 def waiting_reduction(
-    formula_nnf: Formula, *, objective: str, A: np.ndarray, B: np.ndarray, D: np.ndarray,
+    formula_nnf: Formula, *, objective: str, A: np.ndarray, D: np.ndarray,
     x0: np.ndarray, input_lower: np.ndarray, input_upper: np.ndarray, n_fixed: int,
     horizon: int,
 ) -> WaitingReduction | None:
@@ -115,14 +127,16 @@ def waiting_reduction(
 
     Args:
         formula_nnf: the specification in negation normal form, required at ``t = 0``.
-        objective: ``"min-input"`` (the only objective it applies to).
-        A, B, D: dynamics ``x_{t+1} = A x_t + B u_t`` and the input term of ``y = C x + D u``.
+        objective: ``"min-input"`` or ``"max-rho"``.
+        A, D: the state matrix of ``x_{t+1} = A x_t + B u_t`` and the input term of
+            ``y = C x + D u``.
         x0: ``(n,)`` the initial state.
         input_lower, input_upper: ``(m,)`` the input box.
         n_fixed: fixed leading states (1: just x0).
         horizon: the model's last step N.
     """
-    if objective != "min-input" or n_fixed != 1 or np.any(np.asarray(D) != 0.0):
+    if objective not in ("min-input", "max-rho") or n_fixed != 1 or np.any(
+            np.asarray(D) != 0.0):
         return None
     x0 = np.asarray(x0, float)
     if np.max(np.abs(A @ x0 - x0), initial=0.0) > EQUILIBRIUM_TOLERANCE * (

@@ -105,18 +105,19 @@ def test_value_cuts_close_the_goal_window_at_the_root():
 
 
 def test_value_cuts_by_default_except_for_warm_started_max_rho():
+    # the goal window as given (from rest the waiting reduction leaves no window to cut)
     sc = small("go-to-goal")
-    cold = plan_milp(sc.with_options(objective="max-rho"))
+    cold = plan_milp(sc.with_options(objective="max-rho"), waiting=False)
     assert cold.info["choice_cuts"]["options"] > 0
     # from a warm start a max-rho plan skips them (the root settles it; their LPs cost time)
-    warm = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold)
+    warm = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold, waiting=False)
     recheck(warm, sc)
     assert warm.info["choice_cuts"] is None
     assert warm.objective == pytest.approx(cold.objective, abs=1e-6)
-    asked = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold, choice_cuts=True)
+    asked = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold, choice_cuts=True,
+                      waiting=False)
     assert asked.info["choice_cuts"]["options"] > 0
-    # a min-input proof needs the bound they give: kept with a warm start (with the window
-    # as given: from rest the waiting reduction leaves no window to cut)
+    # a min-input proof needs the bound they give: kept with a warm start
     plan = plan_milp(sc, waiting=False)
     assert plan_milp(sc, warm_start=plan, waiting=False).info["choice_cuts"]["options"] > 0
 

@@ -34,7 +34,7 @@ def scenario():
 
 
 def _reduce(sc, **changes):
-    args = dict(objective=sc.options.objective, A=sc.system.A, B=sc.system.B, D=sc.system.D,
+    args = dict(objective=sc.options.objective, A=sc.system.A, D=sc.system.D,
                 x0=sc.x0, input_lower=sc.input_lower, input_upper=sc.input_upper, n_fixed=1,
                 horizon=sc.horizon)
     formula = changes.pop("formula", nnf(sc.formula))
@@ -72,8 +72,9 @@ def test_no_reduction_for_other_specification_shapes(scenario, spec):
     assert _reduce(_with_spec(scenario, spec)) is None
 
 
-def test_no_reduction_unless_min_input_from_rest_with_free_waiting(scenario):
-    assert _reduce(scenario, objective="max-rho") is None
+def test_no_reduction_unless_from_rest_with_free_waiting(scenario):
+    assert _reduce(scenario, objective="max-rho") is not None  # rho cannot drop either
+    assert _reduce(scenario, objective="no-such-objective") is None
     moving = np.array([-0.6, -0.4, 0.1, 0.0])  # x0 with a velocity: waiting is impossible
     assert _reduce(scenario, x0=moving) is None
     assert _reduce(scenario, input_lower=np.array([0.01, -0.25])) is None  # u = 0 not allowed
@@ -121,6 +122,28 @@ def test_same_optimal_cost_with_and_without_the_reduction(scenario, spec, x0):
     assert reduced.spec == sc.formula
     assert reduced.exact_rho >= sc.options.rho_min - 1e-6
     assert "required at step" in summary_table(sc, reduced)
+
+
+@pytest.mark.parametrize("name, spec, weight", [
+    ("go-to-goal", GO_TO_GOAL_40, 0.0),
+    ("go-to-goal", "alw(not(X(1:2,t) in obstacle)) and ev_[2,4](X(1:2,t) in goal)", 0.01),
+    ("reach-avoid", None, 0.0),
+])
+def test_max_rho_keeps_its_optimum_and_the_exact_rho(name, spec, weight):
+    sc = load_scenario(name)
+    sc = (_with_spec(sc, spec) if spec else sc.with_constants(T=10)).with_options(
+        objective="max-rho", input_weight=weight, threads=1)
+    reduced = plan_milp(sc)
+    free = plan_milp(sc, waiting=False)
+    assert "waiting" in reduced.info and "waiting" not in free.info
+    assert reduced.status.name == free.status.name == "OPTIMAL"
+    assert reduced.objective == pytest.approx(free.objective, abs=1e-6)
+    assert abs(reduced.solver_rho - reduced.exact_rho) <= 1e-6
+    assert reduced.model_size.n_binary < free.model_size.n_binary
+    # a warm start is delayed onto its best goal visit and kept
+    warm = plan_milp(sc, warm_start=free)
+    assert warm.info["warm_start_used"] is True
+    assert warm.objective == pytest.approx(free.objective, abs=1e-6)
 
 
 def test_a_warm_start_that_meets_the_goal_early_is_delayed_and_used(scenario):
