@@ -9,6 +9,7 @@ whole model is assembled as COO triplets (never row by row).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field
 
 import numpy as np
 
@@ -240,6 +241,9 @@ class SignalMap:
     state_upper: np.ndarray
     input_lower: np.ndarray
     input_upper: np.ndarray
+    # value ranges of each predicate at every time, computed once (the encoder and the big-M
+    # values ask for the same predicates many times; the bounds never change)
+    _ranges: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def horizon(self) -> int:
@@ -262,12 +266,16 @@ class SignalMap:
 
     def value_range(self, pred: Predicate, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Smallest and largest ``a · y_t - b`` over the bounds, ``(k,)`` each."""
-        cx, cu = self.linear(pred)
-        lo_x, hi_x = self.state_lower[times], self.state_upper[times]
-        with np.errstate(invalid="ignore"):
-            lo = _dot_min(cx, lo_x, hi_x) + _dot_min(cu, self.input_lower, self.input_upper)
-            hi = -_dot_min(-cx, lo_x, hi_x) - _dot_min(-cu, self.input_lower, self.input_upper)
-        return lo - pred.bound, hi - pred.bound
+        ranges = self._ranges.get(pred)
+        if ranges is None:
+            cx, cu = self.linear(pred)
+            lo_x, hi_x = self.state_lower, self.state_upper
+            with np.errstate(invalid="ignore"):
+                lo = _dot_min(cx, lo_x, hi_x) + _dot_min(cu, self.input_lower, self.input_upper)
+                hi = -_dot_min(-cx, lo_x, hi_x) - _dot_min(-cu, self.input_lower,
+                                                           self.input_upper)
+            ranges = self._ranges[pred] = (lo - pred.bound, hi - pred.bound)
+        return ranges[0][times], ranges[1][times]
 
     def entries(self, pred: Predicate, times: np.ndarray):
         """COO triplets ``(instance, col, val)`` of ``a · y_t`` for each time ``(k,)``."""
