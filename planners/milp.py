@@ -237,7 +237,8 @@ def plan_milp(
         threads=opts.threads,
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
         mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
-        warm_start=inputs0, polish=polish, improve_warm_start=True)
+        warm_start=inputs0, polish=polish, improve_warm_start=True,
+        options=MAX_RHO_HIGHS_OPTIONS if opts.objective == "max-rho" else None)
     if choice_cuts is None:
         # Max-rho from a warm start, cuts on -> off (gradient start, 1 thread): narrow-passage
         # T = 21 0.10 -> 0.07 s, go-to-goal T = 40 0.72 -> 0.20 s, narrow-passage T = 50
@@ -270,6 +271,17 @@ def plan_milp(
                    threads=opts.threads, encoding=encoding, verbose=verbose)
     return _with_seed(plan_from_solution(model, sc, solution, build_time=build_time), seed_info,
                       reduction)
+
+
+#: HiGHS options of max-rho solves. Every trajectory is a feasible point of a max-rho model
+#: (rho is free), so HiGHS's feasibility-jump heuristic searches for what any rollout gives;
+#: off, cold max-rho solves (1 thread, best of 2, one run) went reach-avoid T = 10 0.031 ->
+#: 0.020 s, narrow-passage T = 21 0.198 -> 0.180 s, go-to-goal T = 40 0.421 -> 0.393 s,
+#: narrow-passage T = 50 0.842 -> 0.771 s, either-or T = 50 3.39 -> 2.86 s, multi-target
+#: 3.17 -> 2.48 s (random-multitarget 2.13 -> 2.25 s, door-puzzle 4.78 -> 4.70 s). Min-input
+#: keeps it: meeting rho >= rho_min is the hard part there (go-to-goal T = 40: 0.16 -> 0.23 s
+#: without it).
+MAX_RHO_HIGHS_OPTIONS = {"mip_heuristic_run_feasibility_jump": False}
 
 
 #: The gradient planner's options for ``plan_milp(warm_start="gradient")``: stop at the first
@@ -356,8 +368,9 @@ def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray, encode
     def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
         # solve_tightened starts from the polished warm start, then from HiGHS's incumbents:
         # no second polish per round
-        return model.solve(time_limit=seconds, options=TIGHTENED_HIGHS_OPTIONS,
-                           **dict(solve_kwargs, warm_start=inputs, improve_warm_start=False))
+        return model.solve(time_limit=seconds, **dict(
+            solve_kwargs, warm_start=inputs, improve_warm_start=False,
+            options=dict(solve_kwargs["options"] or {}, **TIGHTENED_HIGHS_OPTIONS)))
 
     result = solve_tightened(build, solve, inputs0, time_limit=opts.time_limit,
                              threads=opts.threads or 2,
