@@ -42,8 +42,6 @@ from stljax.regions import Polytope
 from stljax.robustness import robustness
 from stljax.robustness import robustness_trace
 
-jax.config.update("jax_enable_x64", True)  # the float64 cases (float32 stays float32)
-
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 MAX_STEPS = 10**7  # larger cases only with STLKIT_BENCH_FULL=1
 
@@ -169,7 +167,8 @@ def test_robustness_kernels(benchmark, engine, spec_name, mode, dtype, n, T):
     spec = SPECS[spec_name]
     truncate = T <= horizon(spec)
     host = _signal(n, T, dtype)
-    signal = jax.device_put(host)
+    with jax.enable_x64(dtype == "float64"):  # a float64 device array, whatever x64 is
+        signal = jax.device_put(host)
     if mode == "t0":
         def kernel():
             return jax.block_until_ready(
@@ -184,6 +183,7 @@ def test_robustness_kernels(benchmark, engine, spec_name, mode, dtype, n, T):
     first_call_s = time.perf_counter() - start
 
     reference = NUMPY[spec_name](host, mode, truncate)
+    assert first.dtype == dtype  # computed in the signal's dtype, whatever x64 is
     got = np.asarray(first, dtype=np.float64)
     tol = 1e-5 if dtype == "float32" else 1e-9
     assert got.shape == reference.shape

@@ -58,11 +58,13 @@ INF = np.{dtype}(np.inf)
 
 
 @{jit}
-def kernel(signal, ops, weights, bounds, used, strict, limit, out, bad):
+def kernel(signal, ops, weights, bounds, used, strict, limit, nan_fill, out, bad):
     planes = np.empty((max(used.shape[0], 1), signal.shape[1]), signal.dtype)
     steps = samples_read(ops)
 {loads}
     for i in range(signal.shape[0]):
+        if nan_fill:
+            planes[:] = np.nan
         if not copy_checked(signal[i], used, planes, steps, limit):
             bad[i] = True
             continue
@@ -120,8 +122,9 @@ def expressions_source(
 
 
 def flat_source(struct: Structure, channels: Sequence[tuple[int, ...]], dtype: str) -> str:
-    """The module defining ``kernel(signal, ops, weights, bounds, used, strict, limit, out,
-    bad)`` for a flat program (`is_flat`) of this structure."""
+    """The module defining ``kernel(signal, ops, weights, bounds, used, strict, limit,
+    nan_fill, out, bad)`` for a flat program (`is_flat`) of this structure (``nan_fill``:
+    the planes are filled with NaN before each trajectory, `stljax.native.nan_filled_buffers`)."""
     instructions, args, expressions = struct
     row_of = _rows(channels)
     consumed = {c0 for kind, c0, _ in instructions if kind in (P.WMIN, P.WMAX)} | {

@@ -6,6 +6,25 @@ changing a predicate's numbers does not recompile); `_evaluate` evaluates a plan
 time ranges inside a trace, returning the root trace and, on request, every node's trace keyed
 by its path from the root (for the diagnostics). The semantics, the NaN rules and why this is
 fast are in `stljax.robustness`, whose jitted entry points call `_evaluate`.
+
+One evaluation order on every engine. The only arithmetic is in the predicates (the rest is
+min, max and negation, which round nothing), and every engine computes a predicate the same
+way (`predicate_value`): the products in channel order, each rounded on its own, then their
+sum, then ``- b``, so the same input gives the same bits on every engine and batch size (up to
+the sign of a zero). Two things could move those bits, and neither does:
+
+* Fused multiply-adds. XLA:CPU's LLVM backend contracts a product feeding an addition into an
+  FMA wherever a fusion puts them in one loop (``3*x - 3*y`` at ``x = y = 0.1`` gave -7.45e-09
+  instead of 0, and ``2*x - 2*y`` at ``x = y = 3e38`` -inf instead of IEEE NaN); no XLA option
+  turns this off. Each product goes through a select on its own value (`_kept`), which no
+  compiler folds and which is not a multiplication, so nothing is contracted, inside
+  `robustness_fn` under a caller's jit too. The CPU engines never contract (numba's default).
+* Subnormals. XLA:CPU runs its kernels with FTZ and DAZ set (results below the smallest
+  normal are flushed to zero, such inputs read as zero), and ``xla_cpu_ftz`` does not change
+  that. The CPU engines run in the same mode (`stljax.intrinsics.flush_denormals`, set by
+  `stljax.native.run_in_slices` around every kernel): ``G(x >= 1e-38)`` at ``x = 1.1e-38``
+  (float32) is 0 (boundary) on every engine. `_kept` flushes as FTZ does, so a backend that
+  does not flush (a GPU) flushes the products too.
 """
 
 from __future__ import annotations
@@ -119,6 +138,39 @@ def _predicate_arrays(
         weights[list(pred.channels), p] = pred.coefficients
         bounds[p] = pred.bound
     return weights, bounds
+
+
+# ---------------------------------------------------------------------------------------------
+# Predicates: one evaluation order on every engine
+
+
+def predicate_value(
+    channels: Sequence[jax.Array], weights: Sequence[jax.Array], bound: jax.Array
+) -> jax.Array:
+    """``a . s - b``: ``((s_0 * a_0 + s_1 * a_1) + ...) - b``, every product rounded on its own.
+
+    The order every engine computes (`stljax.native`, `stljax.codegen` write the same sum).
+    XLA:CPU's backend contracts a product feeding an addition into a fused multiply-add
+    wherever its fusion puts them in one loop, so each product goes through `_kept` first: a
+    select on its own value (which flushes nothing XLA:CPU has not already flushed: module
+    doc), which no compiler folds and which keeps the product from fusing.
+
+    Args:
+        channels: the predicate's channels, each ``(...)`` (same shape).
+        weights: one scalar coefficient per channel; bound: the scalar ``b``.
+    """
+    value = None
+    for x, w in zip(channels, weights, strict=True):
+        term = _kept(x * w)
+        value = term if value is None else value + term
+    return value - bound
+
+
+def _kept(x: jax.Array) -> jax.Array:
+    """``x`` (flushed to zero below the smallest normal, as FTZ does), through a select that
+    stops XLA from contracting it into the addition that reads it."""
+    tiny = jnp.finfo(x.dtype).tiny
+    return jnp.where(jnp.abs(x) < tiny, x * 0, x)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -265,11 +317,9 @@ class _Evaluator:
         return self._nan_terms[key]
 
     def _pred(self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]) -> jax.Array:
-        value = None
-        for c in node.channels:
-            term = self.plane(c, lo, hi) * self.weights[c, node.index]
-            value = term if value is None else value + term
-        return value - self.bounds[node.index]
+        return predicate_value([self.plane(c, lo, hi) for c in node.channels],
+                               [self.weights[c, node.index] for c in node.channels],
+                               self.bounds[node.index])
 
     def _not(self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]) -> jax.Array:
         return -self.evaluate(node.children[0], lo, hi, path + (0,))
@@ -347,7 +397,13 @@ class _Evaluator:
             left = self.evaluate_stored(left_node, lo, left_hi, path + (0,))
             left = -left if negate else left
             left = windows.pad_end(left, e_hi - lo + 1, jnp.inf)
-        return _until_arrays(left, right, a, b, length, self.strict)
+        out = _until_arrays(left, right, a, b, length, self.strict)
+        # a time whose window [t + a, ...] is empty (t + a > e_hi: truncated semantics only)
+        # reads nothing, not even the left operand it would hold: -inf, the max's identity
+        valid = min(hi, e_hi - a) - lo + 1
+        if valid < length:
+            out = jnp.concatenate([out[:, :valid], self.full(length - valid, -jnp.inf)], axis=1)
+        return out
 
 
 def until_reach(node: PlanNode, lo: int, hi: int, last: int) -> int | None:

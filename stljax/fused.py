@@ -22,8 +22,8 @@ checks that every sample has ``|x| <= limit`` (`fast_limit`: no predicate can ov
 check compares bit patterns, which no floating-point flag can fold away).
 Trajectories that fail it (a NaN, an infinity, a huge value) are evaluated again by the native
 engine, exactly. Every predicate is summed in the order of the other engines, with no fused
-multiply-add, so the engines agree to the bit (up to the sign of a zero, which ``nsz`` leaves
-free).
+multiply-add and in XLA:CPU's floating-point mode (FTZ and DAZ, `stljax.native.run_in_slices`),
+so the engines agree to the bit (up to the sign of a zero, which ``nsz`` leaves free).
 """
 
 from __future__ import annotations
@@ -102,17 +102,18 @@ def run(
     bad = np.zeros(B, np.bool_)
     signal = np.ascontiguousarray(signal).view()
     signal.flags.writeable = False  # one compiled signature for JAX's read-only buffers too
+    fill = native.nan_fill()
     if flat is not None:
         def piece(start: int, stop: int) -> None:
             flat(signal[start:stop], prog.ops, tab.weights, tab.bounds, tab.used, strict, limit,
-                 out[start:stop], bad[start:stop])
+                 fill, out[start:stop], bad[start:stop])
     else:
         interpreter = _interpreter(dtype.name)
 
         def piece(start: int, stop: int) -> None:
             interpreter(signal[start:stop], prog.ops, prog.args, tab.rows, tab.weights,
                         tab.counts, tab.bounds, tab.used, prog.row_length, prog.out_lo, strict,
-                        limit, expressions, out[start:stop], bad[start:stop])
+                        limit, fill, expressions, out[start:stop], bad[start:stop])
 
     native.run_in_slices(B, T, piece)
     exact = np.flatnonzero(bad)
@@ -156,7 +157,7 @@ def _interpreter(dtype: str):  # noqa: ANN202 (a numba dispatcher)
     signature = types.void(
         types.Array(f, 3, "C", readonly=True), types.int64[:, ::1], ints, types.int64[:, ::1],
         matrix, ints, row, ints,
-        types.int64, types.int64, types.boolean, types.int64,
+        types.int64, types.int64, types.boolean, types.int64, types.boolean,
         types.FunctionType(_expression_type(f)),
         matrix, types.boolean[::1],
     )

@@ -10,9 +10,11 @@ int array), so one compiled kernel serves every formula: numba compiles it once 
 (about 10 s, on first use) and caches it on disk.
 
 Exactness. Each predicate ``a . s - b`` is summed in channel order with no fused multiply-add,
-min/max propagate NaN, and every window and until reads exactly the samples of its definition,
-so NaN and infinities land where the JAX kernels put them and the numbers agree to the last
-bits that XLA's algebraic rewrites move (tests/test_native.py). With
+in XLA:CPU's floating-point mode (FTZ and DAZ, set around every kernel by `run_in_slices`),
+min/max propagate NaN, and every window and until reads exactly the samples of its definition
+(no row that no instruction wrote: `nan_filled_buffers` checks it), so the values are the JAX
+kernels' to the bit, NaN and infinities included (`stljax.evaluation`, module doc;
+tests/test_trust_engines.py). With
 ``nan_anywhere`` (robustness at one time) a trajectory with a NaN sample anywhere is NaN, as
 the JAX kernels' NaN check makes it. Windows and until cost O(T) whatever their width:
 doubling for windows up to 64 samples, van Herk / Gil-Werman blocks beyond, the block until of
@@ -22,10 +24,12 @@ doubling for windows up to 64 samples, van Herk / Gil-Werman blocks beyond, the 
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import functools
 import math
 import os
 from collections.abc import Callable
+from collections.abc import Iterator
 
 import numba
 import numpy as np
@@ -34,8 +38,10 @@ from stljax import program as P
 from stljax.deinterleave import copy_four
 from stljax.evaluation import PlanNode
 from stljax.formula import Predicate
+from stljax.intrinsics import flush_denormals
 from stljax.intrinsics import maximum
 from stljax.intrinsics import minimum
+from stljax.intrinsics import restore_float_mode
 from stljax.windows import DOUBLING_MAX_WIDTH  # the JAX kernels' doubling/blocks threshold
 
 # Work rows per thread: 0-4 windows and until, 5-6 the until doubling's ping-pong buffers, then
@@ -192,7 +198,9 @@ def _until(left, right, o, lo, hi, a, b, e_hi, strict, work):
     `stljax.windows`; ``left`` is read up to ``e_hi`` (``e_hi - 1`` when strict), ``right`` from
     ``lo + a`` to ``e_hi``. Pads both rows past those ends with the identities."""
     inf = np.inf
-    end = hi + (a if b < 0 else b)  # the last sample the loops below touch
+    # the last sample the loops below touch: the backward recurrence of an unbounded until
+    # starts at e_hi, where the strict convention never evaluates left (+inf stands there)
+    end = max(hi + (a if b < 0 else b), e_hi)
     left[e_hi if strict else e_hi + 1 : end + 1] = inf
     right[e_hi + 1 : end + 1] = -inf
     if lo == hi:  # one time: the held prefix-min of left, then a max over the window
@@ -246,13 +254,17 @@ def _until(left, right, o, lo, hi, a, b, e_hi, strict, work):
         for s in range(s0, s1 + 1):
             if (s - s0) % block != 0:
                 until[s] = np.maximum(until[s], np.minimum(suffix[s], prefix[s + w]))
+    # times whose window [t + a, ...] is empty (t + a > e_hi, truncated semantics only) read
+    # nothing: -inf, the identity of the max, whatever left holds before e_hi
+    valid = min(hi, e_hi - a)
+    o[valid + 1 : hi + 1] = -inf
     held_width = a if strict else a + 1
-    out = o[lo : hi + 1]
+    out = o[lo : valid + 1]
     if held_width == 0:
-        out[:] = until[s0 : s1 + 1]
+        out[:] = until[s0 : valid + a + 1]
         return
-    _sliding(left[lo : hi + held_width], held_width, True, out, work[3], work[4])
-    _combine(out, until[s0 : s1 + 1], True)
+    _sliding(left[lo : valid + held_width], held_width, True, out, work[3], work[4])
+    _combine(out, until[s0 : valid + a + 1], True)
 
 
 @_inline
@@ -431,9 +443,18 @@ def work_buffers(signal, n_ops, n_used, row_length):
             np.full(row_length, np.inf, dtype))
 
 
+@_jit
+def poison(buf, planes, work):
+    """Fill the program rows, the channel planes and the work rows with NaN (the test hook
+    `nan_filled_buffers`: a sample read that no instruction wrote shows as NaN)."""
+    buf[:] = np.nan
+    planes[:] = np.nan
+    work[:] = np.nan
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_length, out_lo,
-                   strict, nan_anywhere, out):
+                   strict, nan_anywhere, nan_fill, out):
     """Evaluate a program on every trajectory of ``signal`` (releases the GIL: the driver runs
     one call per thread on slices of the batch).
 
@@ -444,12 +465,15 @@ def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_l
             dtype.
         strict: the strict until convention.
         nan_anywhere: a NaN sample anywhere makes the trajectory NaN (robustness at one time).
+        nan_fill: fill every buffer with NaN before each trajectory (`nan_filled_buffers`).
         out: ``(B, L)`` output, the root at the times ``out_lo ..``.
     """
     K, L, steps = ops.shape[0], out.shape[1], samples_read(ops)
     buf, planes, work, ones = work_buffers(signal, K, used.shape[0], row_length)
     no_nan = _infinity_bits(signal)  # `within` this passes every sample but NaN
     for i in range(signal.shape[0]):
+        if nan_fill:
+            poison(buf, planes, work)
         if not nan_anywhere:
             copy_planes(signal[i][:steps], used, planes)
         elif not copy_checked(signal[i], used, planes, steps, no_nan):
@@ -460,7 +484,7 @@ def evaluate_batch(signal, ops, args, rows, weights, counts, bounds, used, row_l
 
 
 def evaluate_fused_batch(signal, ops, args, rows, weights, counts, bounds, used, row_length,
-                         out_lo, strict, limit, expressions, out, bad):
+                         out_lo, strict, limit, nan_fill, expressions, out, bad):
     """`evaluate_batch` for a program with EXPR instructions, run by the generated
     ``expressions`` of `stljax.fused` (a first-class function, so that this is compiled once);
     a trajectory with a sample beyond the limit (`within`) is flagged in ``bad``. Not jitted
@@ -469,6 +493,8 @@ def evaluate_fused_batch(signal, ops, args, rows, weights, counts, bounds, used,
     K, L, steps = ops.shape[0], out.shape[1], samples_read(ops)
     buf, planes, work, ones = work_buffers(signal, K, used.shape[0], row_length)
     for i in range(signal.shape[0]):
+        if nan_fill:
+            poison(buf, planes, work)
         if not copy_checked(signal[i], used, planes, steps, limit):
             bad[i] = True
             continue
@@ -517,6 +543,27 @@ def _threads() -> int:
                else (os.cpu_count() or 1), 1)
 
 
+_NAN_FILL = [False]
+
+
+@contextlib.contextmanager
+def nan_filled_buffers() -> Iterator[None]:
+    """Test hook: inside, both CPU engines fill every work buffer (program rows, channel
+    planes, work rows) with NaN before each trajectory, so that a read of a sample no
+    instruction wrote shows as NaN in the result instead of reading stale memory."""
+    before = _NAN_FILL[0]
+    _NAN_FILL[0] = True
+    try:
+        yield
+    finally:
+        _NAN_FILL[0] = before
+
+
+def nan_fill() -> bool:
+    """Whether `nan_filled_buffers` is on."""
+    return _NAN_FILL[0]
+
+
 def run(
     plan: PlanNode,
     predicates: tuple[Predicate, ...],
@@ -535,12 +582,13 @@ def run(
     tab = tables(predicates, signal.dtype)
     out = aligned_empty((B, prog.n_out), signal.dtype)
     signal = np.ascontiguousarray(signal)
+    fill = nan_fill()
 
     def piece(start: int, stop: int) -> None:
         evaluate_batch(
             signal[start:stop], prog.ops, prog.args, tab.rows, tab.weights, tab.counts,
             tab.bounds, tab.used, prog.row_length, prog.out_lo, strict, nan_anywhere,
-            out[start:stop],
+            fill, out[start:stop],
         )
 
     run_in_slices(B, T, piece)
@@ -552,8 +600,16 @@ def run_in_slices(B: int, T: int, piece: Callable[[int, int], None]) -> None:
     small batches), on the thread pool."""
     pieces = max(min(_threads(), B * T // _MIN_STEPS_PER_THREAD), 1)
     cuts = [B * k // pieces for k in range(pieces + 1)]
+
+    def flushed(start: int, stop: int) -> None:  # XLA:CPU's float mode, in this thread
+        before = flush_denormals()
+        try:
+            piece(start, stop)
+        finally:
+            restore_float_mode(before)
+
     if pieces == 1:
-        piece(0, B)
+        flushed(0, B)
         return
-    for future in [_pool().submit(piece, cuts[k], cuts[k + 1]) for k in range(pieces)]:
+    for future in [_pool().submit(flushed, cuts[k], cuts[k + 1]) for k in range(pieces)]:
         future.result()

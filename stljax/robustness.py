@@ -35,6 +35,15 @@ samples follow IEEE arithmetic. XLA:CPU's YNNPACK fusions drop NaN in min/max re
 (jaxlib 0.10), so the kernels are compiled without them (`_XLA_OPTIONS`), and reductions are
 written as halving trees of elementwise min/max (`stljax.windows.reduce`).
 
+dtype. The computation's dtype is the signal's, on every engine and whatever JAX's x64
+setting: float32 and float64 are kept, float16 and bfloat16 become float32, integers and bools
+float64 (exact for ``|v| < 2**53``); ``dtype="float32"`` or ``"float64"`` overrides it (float32
+speed on float64 data). The predicates' coefficients and bounds are cast to the same dtype.
+While x64 is off, float64 JAX work runs in a local ``jax.enable_x64(True)`` (the caller's
+configuration is left as it was) and float64 results are returned as NumPy float64 arrays, as
+the next ``jnp`` operation would truncate a float64 JAX array; other results are JAX arrays.
+`robustness_fn`, traced by the caller, runs in the caller's configuration instead.
+
 Engines. ``engine="jax"`` runs the jitted kernels below. The CPU engines run the same plan,
 with the same time ranges and NaN rules, as compiled loops: ``engine="native"`` interprets it
 (`stljax.program`, `stljax.native`: one kernel for every formula, compiled once per dtype), and
@@ -97,6 +106,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from stljax.dtypes import computation_dtype
+from stljax.dtypes import needs_local_x64
+from stljax.dtypes import x64_for
 from stljax.errors import SignalError
 from stljax.evaluation import PlanNode
 from stljax.evaluation import _evaluate
@@ -104,7 +116,9 @@ from stljax.evaluation import _predicate_arrays
 from stljax.evaluation import build_plan
 from stljax.formula import Formula
 from stljax.formula import Predicate
+from stljax.formula import check_channels
 from stljax.types import ArrayLike
+from stljax.types import DTypeLike
 from stljax.types import Robustness
 from stljax.types import Trace
 
@@ -218,51 +232,44 @@ def _check_until(until: object) -> bool:
 
 
 def _as_signal(signal: ArrayLike) -> jax.Array:
-    """The signal as a float JAX array (ints and bools become the default float dtype)."""
-    if isinstance(signal, jax.Array | np.ndarray):
-        dtype = np.dtype(signal.dtype)
-    else:
-        try:
-            dtype = np.asarray(signal).dtype
-        except (ValueError, TypeError) as exc:
-            raise SignalError(f"signal is not a numeric array: {exc}") from None
-    target = _float_dtype(dtype)
+    """The signal as a float JAX array in the caller's JAX configuration (for code traced
+    there, as `robustness_fn`): floats kept where JAX can hold them, ints and bools the
+    default float dtype."""
+    dtype = _signal_dtype(signal)
+    if dtype.kind not in "biuf" and dtype != jnp.bfloat16:
+        raise SignalError(f"signal must be a real numeric array, got dtype {dtype}")
+    target = np.dtype(jnp.result_type(float)) if dtype.kind in "biu" else dtype
     # floats go without a dtype: with x64 off, JAX warns on an explicit float64
     return jnp.asarray(signal) if target == dtype else jnp.asarray(signal, dtype=target)
 
 
-def _float_dtype(dtype: np.dtype) -> np.dtype:
-    """The dtype a signal of ``dtype`` is evaluated in: floats kept, ints and bools the
-    default float dtype; anything else is a `SignalError`."""
-    if dtype.kind not in "biuf" and dtype != jnp.bfloat16:
-        raise SignalError(f"signal must be a real numeric array, got dtype {dtype}")
-    return np.dtype(jnp.result_type(float)) if dtype.kind in "biu" else dtype
+def _signal_dtype(signal: ArrayLike) -> np.dtype:
+    """The dtype of ``signal`` as given (without converting a JAX or NumPy array)."""
+    if isinstance(signal, jax.Array | np.ndarray | np.generic):
+        return np.dtype(signal.dtype)
+    try:
+        return np.asarray(signal).dtype
+    except (ValueError, TypeError) as exc:
+        raise SignalError(f"signal is not a numeric array: {exc}") from None
+
+
+def _computation_dtype(signal: ArrayLike, dtype: object) -> np.dtype:
+    """The dtype `robustness` computes ``signal`` in: ``dtype`` if given, else the signal's
+    by the dtype rule (`stljax.dtypes`)."""
+    try:
+        return computation_dtype(dtype, _signal_dtype(signal))
+    except TypeError as exc:
+        raise SignalError(str(exc)) from None
 
 
 def _check_signal(x: jax.Array, preds: Sequence[Predicate]) -> int:
-    """The number of channels the predicates need, after checking ``x``'s rank and width."""
+    """The number of channels the predicates need, after checking ``x``'s rank and width
+    (`check_channels`)."""
     if x.ndim < 2:
         raise SignalError(
             f"signal must have shape (..., T, n) with at least 2 dimensions, got shape {x.shape}"
         )
-    needed = max((p.n_channels for p in preds), default=0)
-    if x.shape[-1] < needed:
-        raise SignalError(
-            f"formula reads channel {needed - 1}, so it needs {needed} channels, but the "
-            f"signal has {x.shape[-1]} (shape {x.shape})"
-        )
-    return needed
-
-
-def _prepare(
-    formula: Formula, signal: ArrayLike, until: object
-) -> tuple[PlanNode, jax.Array, jax.Array, jax.Array, bool]:
-    strict = _check_until(until)
-    plan, preds = build_plan(formula)
-    x = _as_signal(signal)
-    needed = _check_signal(x, preds)
-    weights, bounds = _predicate_arrays(preds, needed, np.dtype(x.dtype))
-    return plan, x, jnp.asarray(weights), jnp.asarray(bounds), strict
+    return check_channels(x.shape[-1], preds, f" (shape {x.shape})")
 
 
 def _check_time(t: object) -> int:
@@ -293,15 +300,44 @@ def _check_engine(engine: object) -> str:
     return str(engine)
 
 
-def _cpu_engine(
-    signal: ArrayLike, engine: str, *, trace: bool
-) -> tuple[np.ndarray, ModuleType] | None:
-    """The signal as a NumPy float32/float64 array and the CPU engine module that runs it, or
-    None for the JAX kernels.
+def _run_jax(
+    name: str,
+    formula: Formula,
+    signal: ArrayLike,
+    dtype: np.dtype,
+    until: object,
+    truncate: bool,
+    t: object = None,
+) -> Robustness | Trace:
+    """The jitted entry point ``name`` on ``signal`` in ``dtype`` (at time ``t`` for
+    `robustness`), float64 in a local ``jax.enable_x64(True)`` while x64 is off."""
+    strict = _check_until(until)
+    plan, preds = build_plan(formula)
+    local = needs_local_x64(dtype)
+    with x64_for(dtype):
+        x = jnp.asarray(signal, dtype=dtype)
+        needed = _check_signal(x, preds)
+        weights, bounds = _predicate_arrays(preds, needed, dtype)
+        if name == "robustness":
+            t = _check_time(t)
+            _check_time_range(t, x.shape[-2], plan, truncate)
+            static = {"t": t}
+        else:
+            _check_trace_length(x.shape[-2], plan, truncate)
+            static = {}
+        out = _jitted(name)(x, jnp.asarray(weights), jnp.asarray(bounds), plan=plan,
+                            strict=strict, truncate=truncate, **static)
+        return np.asarray(out) if local else out
 
-    ``"auto"`` takes a CPU engine for concrete arrays on the CPU whose dtype it runs
-    (float32/float64 once integers become the default float, as in the JAX kernels): the fused
-    engine from `AUTO_FUSED_MIN_STEPS` trajectory-steps, the native engine for traces from
+
+def _cpu_engine(
+    signal: ArrayLike, engine: str, dtype: np.dtype, *, trace: bool
+) -> tuple[np.ndarray, ModuleType] | None:
+    """The signal as a NumPy array in ``dtype`` (float32/float64) and the CPU engine module
+    that runs it, or None for the JAX kernels.
+
+    ``"auto"`` takes a CPU engine for concrete arrays on the CPU: the fused engine from
+    `AUTO_FUSED_MIN_STEPS` trajectory-steps, the native engine for traces from
     `AUTO_NATIVE_MIN_STEPS`. ``"native"`` and ``"fused"`` insist and say why they cannot.
     """
     if engine == "jax":
@@ -318,19 +354,15 @@ def _cpu_engine(
             host = np.asarray(signal)
         except (ValueError, TypeError) as exc:
             raise SignalError(f"signal is not a numeric array: {exc}") from None
-        host = host.astype(_float_dtype(host.dtype), copy=False)
-        if host.dtype.kind == "f" and host.dtype.itemsize in (4, 8):
-            if engine == "auto":
-                steps = math.prod(host.shape[:-1]) if host.ndim >= 2 else 0
-                if steps >= AUTO_FUSED_MIN_STEPS:
-                    engine = "fused"
-                elif trace and steps >= AUTO_NATIVE_MIN_STEPS:
-                    engine = "native"
-                else:
-                    return None
-            host = host.astype(jax.dtypes.canonicalize_dtype(host.dtype), copy=False)
-            return host, importlib.import_module(f"stljax.{engine}")
-        reason = f"it runs float32/float64 signals, not {host.dtype}"
+        if engine == "auto":
+            steps = math.prod(host.shape[:-1]) if host.ndim >= 2 else 0
+            if steps >= AUTO_FUSED_MIN_STEPS:
+                engine = "fused"
+            elif trace and steps >= AUTO_NATIVE_MIN_STEPS:
+                engine = "native"
+            else:
+                return None
+        return host.astype(dtype, copy=False), importlib.import_module(f"stljax.{engine}")
     if engine != "auto":
         raise SignalError(f"engine={engine!r} cannot run this signal: {reason}")
     return None
@@ -369,12 +401,14 @@ def _run_cpu(
     strict: bool,
     truncate: bool,
     nan_anywhere: bool,
-) -> jax.Array:
-    """``(..., hi - lo + 1)`` robustness from a CPU engine, as a JAX array (no copy)."""
+) -> jax.Array | np.ndarray:
+    """``(..., hi - lo + 1)`` robustness from a CPU engine, as a JAX array (no copy), or the
+    NumPy float64 array itself while x64 is off."""
     flat = _flatten_batch(host)
     out = engine.run(plan, preds, flat, lo, hi, strict=strict, truncate=truncate,
                      nan_anywhere=nan_anywhere)
-    return jax.device_put(out.reshape(host.shape[:-2] + (hi - lo + 1,)))
+    out = out.reshape(host.shape[:-2] + (hi - lo + 1,))
+    return out if needs_local_x64(out.dtype) else jax.device_put(out)
 
 
 def _check_trace_length(T: int, plan: PlanNode, truncate: bool) -> int:
@@ -397,14 +431,15 @@ def robustness(
     until: UntilConvention = "inclusive",
     truncate: bool = False,
     engine: Engine = "auto",
+    dtype: DTypeLike | None = None,
 ) -> Robustness:
     """Robustness of ``formula`` at time step ``t`` of each signal of a batch.
 
     Args:
         formula: any formula (time in steps).
         signal: ``(..., T, n)`` array: any leading batch dimensions, ``T`` samples of ``n``
-            channels, in the unit of the predicates. float32/float64 are kept; integers
-            become the default float dtype.
+            channels, in the unit of the predicates. Computed in its dtype (module doc):
+            float32/float64 kept, float16/bfloat16 as float32, ints/uints/bools as float64.
         t: evaluation time step, ``0 <= t``; without ``truncate`` the signal needs
             ``T >= t + horizon(formula) + 1`` samples.
         until: ``"inclusive"`` (left holds on ``[t, t']``, the default) or ``"strict"``
@@ -412,16 +447,19 @@ def robustness(
         truncate: use the truncated semantics (module doc) instead of requiring the horizon.
         engine: ``"auto"`` (default), ``"jax"``, ``"native"`` or ``"fused"`` (`ENGINES`,
             module doc); the values are the same.
+        dtype: ``None`` (default: the signal's, as above), ``"float32"`` or ``"float64"``
+            (or the NumPy dtypes): the dtype to compute in.
 
     Returns:
-        ``(...)`` robustness, one value per trajectory, in the signal dtype; NaN for a
-        trajectory with a NaN sample.
+        ``(...)`` robustness, one value per trajectory, in the computation dtype (a NumPy
+        array for float64 while JAX's x64 is off, else a JAX array); NaN for a trajectory
+        with a NaN sample.
 
     Raises:
         SignalError: rank below 2, too few channels, too short for the horizon, ``t`` out of
             range, or a non-numeric signal.
-        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`, or ``engine`` not one of
-            `ENGINES`.
+        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`, ``engine`` not one of
+            `ENGINES`, or ``dtype`` not one of `DTYPES`.
 
     >>> import numpy as np
     >>> from stljax.formula import Predicate, eventually
@@ -429,7 +467,9 @@ def robustness(
     >>> float(robustness(spec, np.array([[0.0], [1.0], [0.25]])))
     0.5
     """
-    cpu = _cpu_engine(signal, _check_engine(engine), trace=False)
+    engine = _check_engine(engine)
+    dtype = _computation_dtype(signal, dtype)
+    cpu = _cpu_engine(signal, engine, dtype, trace=False)
     if cpu is not None:
         host, module = cpu
         plan, preds, strict = _prepare_cpu(formula, host, until)
@@ -438,12 +478,7 @@ def robustness(
         out = _run_cpu(module, plan, preds, host, t, t, strict=strict, truncate=bool(truncate),
                        nan_anywhere=True)
         return out.reshape(host.shape[:-2])
-    plan, x, weights, bounds, strict = _prepare(formula, signal, until)
-    t = _check_time(t)
-    _check_time_range(t, x.shape[-2], plan, truncate)
-    return _jitted("robustness")(
-        x, weights, bounds, plan=plan, t=t, strict=strict, truncate=bool(truncate)
-    )
+    return _run_jax("robustness", formula, signal, dtype, until, bool(truncate), t)
 
 
 def robustness_trace(
@@ -453,6 +488,7 @@ def robustness_trace(
     until: UntilConvention = "inclusive",
     truncate: bool = False,
     engine: Engine = "auto",
+    dtype: DTypeLike | None = None,
 ) -> Trace:
     """Robustness of ``formula`` at every time where it is defined.
 
@@ -462,29 +498,27 @@ def robustness_trace(
         until: ``"inclusive"`` or ``"strict"`` (see `robustness`).
         truncate: use the truncated semantics: one value per sample.
         engine: ``"auto"`` (default), ``"jax"``, ``"native"`` or ``"fused"`` (`ENGINES`).
+        dtype: ``None`` (the signal's), ``"float32"`` or ``"float64"`` (see `robustness`).
 
     Returns:
         ``(..., T - horizon(formula))`` trace (``(..., T)`` with ``truncate``); entry ``i``
-        is the robustness at time step ``i``.
+        is the robustness at time step ``i``; dtype and array type as `robustness`.
 
     Raises:
         SignalError: as `robustness` (without ``truncate`` the signal needs
             ``T >= horizon(formula) + 1`` samples).
-        ValueError: ``until`` is not one of `UNTIL_CONVENTIONS`, or ``engine`` not one of
-            `ENGINES`.
+        ValueError: as `robustness`.
     """
-    cpu = _cpu_engine(signal, _check_engine(engine), trace=True)
+    engine = _check_engine(engine)
+    dtype = _computation_dtype(signal, dtype)
+    cpu = _cpu_engine(signal, engine, dtype, trace=True)
     if cpu is not None:
         host, module = cpu
         plan, preds, strict = _prepare_cpu(formula, host, until)
         hi = _check_trace_length(host.shape[-2], plan, truncate)
         return _run_cpu(module, plan, preds, host, 0, hi, strict=strict,
                         truncate=bool(truncate), nan_anywhere=False)
-    plan, x, weights, bounds, strict = _prepare(formula, signal, until)
-    _check_trace_length(x.shape[-2], plan, truncate)
-    return _jitted("robustness_trace")(
-        x, weights, bounds, plan=plan, strict=strict, truncate=bool(truncate)
-    )
+    return _run_jax("robustness_trace", formula, signal, dtype, until, bool(truncate))
 
 
 def robustness_fn(
@@ -505,6 +539,12 @@ def robustness_fn(
     fixed when the function is made (its predicates become constants of the caller's
     computation); the signal's shape is checked when the function is traced.
 
+    dtype. Unlike `robustness`, the function runs in the caller's JAX configuration: with x64
+    off (JAX's default) JAX itself turns a float64 signal into float32 (a jit argument or
+    ``jnp.asarray``), and integers become float32, so the result is float32. For float64,
+    trace and call the caller's function inside ``with jax.enable_x64(True):``, or use
+    `robustness`.
+
     Args:
         formula: any formula (time in steps).
         t: evaluation time step (see `robustness`).
@@ -513,8 +553,8 @@ def robustness_fn(
 
     Returns:
         A function of a ``(..., T, n)`` signal returning the ``(...)`` robustness at ``t``, in
-        the signal dtype. It raises `SignalError` (when traced) for a signal of the wrong
-        rank, too few channels or samples.
+        the signal dtype as JAX holds it (above). It raises `SignalError` (when traced) for
+        a signal of the wrong rank, too few channels or samples.
 
     Raises:
         SignalError: ``t`` is not an integer.

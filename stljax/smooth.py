@@ -10,8 +10,11 @@ Two variants:
 
 * plain (``sound=False``): ``|smooth - exact| <= bound``;
 * sound (``sound=True``): every soft max is shifted down by ``log(k)/beta`` (``k`` its number
-  of terms), so ``exact - bound <= smooth <= exact``: a sound ``rho > 0`` proves the
-  specification holds.
+  of terms), and the result by a margin that covers floating-point rounding
+  (`stljax.smooth_bound.rounding_margin`, about ``N u |signal|`` for ``N`` rounded operations
+  and unit roundoff ``u``), so ``exact - bound - margin <= smooth <= exact`` holds for the
+  computed values, where ``exact`` is `stljax.robustness.robustness` in the same dtype (and
+  the real-number robustness): a sound ``rho > 0`` proves the specification holds.
 
 The formula is first put in negation normal form (`stljax.formula.nnf`), so every operator is
 monotone; release is evaluated as the dual algebra of until (min and max exchanged), never as
@@ -31,8 +34,11 @@ exact min/max: soft until is ``smax over t' of smin(right(t'), smin left[t..t'])
 (``trace[t]`` equals the value at ``t``). Windows cost O(T) whatever their width; until costs
 O(L w) for L evaluation times and w witness times (O(w) at the single time a planner needs).
 
-``beta`` is data (a traced scalar): annealing it does not recompile. `smooth_robustness_fn`
-returns the traceable function for use inside a caller's ``jit``/``grad``/``vmap``.
+``beta`` is data (a traced scalar): annealing it does not recompile. It may be any positive
+number in the range `beta_range` of the computation dtype (up to its largest finite value):
+only differences of values are multiplied by it, inside an ``exp`` of a non-positive number
+(`stljax.smooth_windows`), so nothing overflows. `smooth_robustness_fn` returns the traceable
+function for use inside a caller's ``jit``/``grad``/``vmap``.
 
 >>> import numpy as np
 >>> from stljax.formula import Predicate, eventually
@@ -58,18 +64,26 @@ import numpy as np
 from jax import lax
 
 from stljax import smooth_windows as sw
+from stljax.dtypes import needs_local_x64
+from stljax.dtypes import x64_for
 from stljax.errors import SignalError
 from stljax.evaluation import _predicate_arrays
 from stljax.evaluation import until_reach
 from stljax.formula import Formula
+from stljax.formula import Predicate
+from stljax.formula import check_channels
 from stljax.formula import nnf
+from stljax.formula import show_value
 from stljax.robustness import UNTIL_CONVENTIONS
 from stljax.robustness import PlanNode
 from stljax.robustness import UntilConvention
 from stljax.robustness import _as_signal
 from stljax.robustness import _check_time
 from stljax.robustness import _check_time_range
+from stljax.robustness import _computation_dtype
 from stljax.robustness import build_plan
+from stljax.smooth_bound import rounding_constants
+from stljax.smooth_bound import rounding_margin
 from stljax.types import ArrayLike
 from stljax.types import Robustness
 from stljax.types import Trace
@@ -91,10 +105,8 @@ class _SoftEvaluator:
     Attributes:
         flat: ``(B, T * n)`` view of the signals.
         T: samples per signal; n: channels per sample.
-        weights: ``(n_formula, P)`` predicate coefficients; bounds: ``(P,)``; both already
-            multiplied by ``beta``: the evaluator works in scaled units (temperature 1,
-            `stljax.smooth_windows`).
-        ops: the soft operations of the variant.
+        weights: ``(n_formula, P)`` predicate coefficients; bounds: ``(P,)``.
+        ops: the soft operations of the variant (with the temperature).
         strict: the strict until convention; truncate: the truncated semantics.
     """
 
@@ -191,14 +203,14 @@ class _SoftEvaluator:
             return ops.reduce(x, kind)
         if node.end is None:  # suffix soft min/max, to the last defined time
             head = x[:, :length]
-            out = sw.lse_cumulative(head, kind, reverse=True)
+            out = sw.lse_cumulative(head, kind, ops.beta, reverse=True)
             if m > length:
-                out = sw.lse2(out, sw.lse_reduce(x[:, length:], kind), kind)
+                out = sw.lse2(out, sw.lse_reduce(x[:, length:], kind, ops.beta), kind, ops.beta)
             counts = np.maximum(m - np.arange(min(m, length)), 0)
             return sw.pad_end(ops.finish(out, kind, counts), length, ident)
         width = node.end - node.start + 1
         x = sw.pad_end(x, length + width - 1, ident)
-        out = sw.lse_sliding(x, width, kind)
+        out = sw.lse_sliding(x, width, kind, ops.beta)
         counts = np.clip(m - np.arange(length), 0, width)
         return ops.finish(out, kind, counts)
 
@@ -241,13 +253,29 @@ def _soft_evaluate(
     plan: PlanNode, signal: jax.Array, weights: jax.Array, bounds: jax.Array, beta: jax.Array,
     lo: int, hi: int, *, sound: bool, strict: bool, truncate: bool,
 ) -> jax.Array:
-    """``(B, hi - lo + 1)`` soft robustness of an NNF ``plan`` on ``(B, T, n)`` signals."""
+    """``(B, hi - lo + 1)`` soft robustness of an NNF ``plan`` on ``(B, T, n)`` signals
+    (``sound``: less the rounding margin, module doc)."""
     B, T, n = signal.shape
     ev = _SoftEvaluator(
-        flat=signal.reshape(B, T * n), T=T, n=n, weights=weights * beta, bounds=bounds * beta,
-        ops=sw.SoftOps(sound), strict=strict, truncate=truncate,
+        flat=signal.reshape(B, T * n), T=T, n=n, weights=weights, bounds=bounds,
+        ops=sw.SoftOps(sound, beta), strict=strict, truncate=truncate,
     )
-    return ev.evaluate(plan, lo, hi) / beta
+    out = ev.evaluate(plan, lo, hi)
+    if not sound:
+        return out
+    constants = rounding_constants(plan, T, strict)
+    margin = rounding_margin(_scale(signal, weights, bounds), beta, constants, signal.dtype)
+    return out - margin[:, None]
+
+
+def _scale(signal: jax.Array, weights: jax.Array, bounds: jax.Array) -> jax.Array:
+    """``(B,)`` upper bound on ``sum_i |a_i s_i| + |b|`` over the predicates and the (finite)
+    samples of each ``(T, n)`` signal: ``max_t sum_c max_p |a_pc| |s_tc| + max_p |b_p|``."""
+    magnitude = jnp.abs(signal[..., : weights.shape[0]])  # the channels predicates read
+    magnitude = jnp.where(jnp.isfinite(magnitude), magnitude, 0.0)
+    per_channel = jnp.max(jnp.abs(weights), axis=1, initial=0.0)
+    bound = jnp.max(jnp.abs(bounds), initial=0.0)
+    return jnp.max(jnp.sum(magnitude * per_channel, axis=-1), axis=-1, initial=0.0) + bound
 
 
 def _flatten_batch(signal: jax.Array) -> jax.Array:
@@ -294,21 +322,40 @@ def _check_until(until: object) -> bool:
     return until == "strict"
 
 
-def _check_beta(beta: object) -> None:
-    """Reject a concrete non-positive or non-finite temperature (traced values pass)."""
+def beta_range(dtype: object) -> tuple[float, float]:
+    """The temperatures the smooth kernels accept in ``dtype``: ``[sqrt(tiny), max]``.
+
+    Up to the largest finite value nothing overflows (module doc); from the square root of
+    the smallest normal number ``log(k) / beta`` stays far from overflow.
+    """
+    info = np.finfo(np.dtype(dtype))
+    return float(np.sqrt(info.tiny)), float(info.max)
+
+
+def _check_beta(beta: object, dtype: object) -> None:
+    """Reject a concrete temperature that is not a scalar in `beta_range` of ``dtype``
+    (traced values pass)."""
     if isinstance(beta, jax.core.Tracer):
         return
     try:
         value = np.asarray(beta, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"beta must be a positive number, got {beta!r}") from None
-    if value.shape != () or not (np.isfinite(value) and value > 0):
-        raise ValueError(f"beta must be a positive, finite scalar, got {beta!r}")
+        raise ValueError(f"beta must be a positive number, got {show_value(beta)}") from None
+    if value.shape != ():
+        raise ValueError(f"beta must be a scalar, got shape {value.shape}")
+    low, high = beta_range(dtype)
+    if not (np.isfinite(value) and low <= value <= high):
+        raise ValueError(
+            f"beta must be a positive number in [{low:.3g}, {high:.3g}] for "
+            f"{np.dtype(dtype).name} signals (finite in the computation dtype), got "
+            f"{show_value(beta)}"
+        )
 
 
 @dataclass(frozen=True)
 class _Prepared:
     plan: PlanNode
+    preds: tuple[Predicate, ...]
     weights: np.ndarray
     bounds: np.ndarray
     strict: bool
@@ -321,25 +368,33 @@ def _prepare_formula(formula: Formula, until: object, n_channels: int | None, dt
         raise TypeError(f"expected a Formula, got {type(formula).__name__}")
     plan, preds = build_plan(nnf(formula))
     needed = max((p.n_channels for p in preds), default=0)
-    if n_channels is not None and n_channels < needed:
-        raise SignalError(
-            f"formula reads channel {needed - 1}, so it needs {needed} channels, but the "
-            f"signal has {n_channels}"
-        )
+    if n_channels is not None:
+        check_channels(n_channels, preds)
     weights, bounds = _predicate_arrays(preds, needed, np.dtype(dtype))
-    return _Prepared(plan, weights, bounds, strict)
+    return _Prepared(plan, preds, weights, bounds, strict)
+
+
+def _in_computation_dtype(signal: ArrayLike, dtype: object, body):
+    """``body(x)`` with ``x`` the signal in its computation dtype (the dtype rule of
+    `stljax.robustness`): float64 in a local ``jax.enable_x64(True)`` while x64 is off, its
+    result then a NumPy float64 array."""
+    dtype = _computation_dtype(signal, dtype)
+    local = needs_local_x64(dtype)
+    with x64_for(dtype):
+        out = body(jnp.asarray(signal, dtype=dtype))
+        return np.asarray(out) if local else out
 
 
 def _prepare(formula: Formula, signal: ArrayLike, until: object, beta: object
-             ) -> tuple[_Prepared, jax.Array]:
-    _check_beta(beta)
+             ) -> tuple[_Prepared, jax.Array, jax.Array]:
     x = _as_signal(signal)
     if x.ndim < 2:
         raise SignalError(
             f"signal must have shape (..., T, n) with at least 2 dimensions, got shape {x.shape}"
         )
+    _check_beta(beta, x.dtype)
     prep = _prepare_formula(formula, until, x.shape[-1], x.dtype)
-    return prep, x
+    return prep, x, jnp.asarray(beta, dtype=x.dtype)  # one jit signature per signal dtype
 
 
 def smooth_robustness(
@@ -351,6 +406,7 @@ def smooth_robustness(
     sound: bool = False,
     until: UntilConvention = "inclusive",
     truncate: bool = False,
+    dtype: str | np.dtype | type | None = None,
 ) -> Robustness:
     """Smooth robustness of ``formula`` at time step ``t`` of each signal of a batch.
 
@@ -361,26 +417,34 @@ def smooth_robustness(
         t: evaluation time step; without ``truncate`` the signal needs
             ``T >= t + horizon(formula) + 1`` samples.
         beta: temperature, a positive scalar in 1/(signal unit) (data: a new value does not
-            recompile). Larger is closer to the exact robustness.
-        sound: the sound variant (never above the exact robustness).
+            recompile), within `beta_range` of the signal dtype. Larger is closer to the
+            exact robustness.
+        sound: the sound variant (never above the exact robustness, rounding included).
         until: ``"inclusive"`` or ``"strict"``, as for the exact kernels.
         truncate: the truncated semantics of the exact kernels.
+        dtype: ``"float32"`` or ``"float64"``; default: the signal's, by the dtype rule of
+            `stljax.robustness.robustness` (float64 kept whatever JAX's x64 setting, its
+            result then a NumPy array while x64 is off).
 
     Returns:
-        ``(...)`` smooth robustness in the signal dtype; NaN for a trajectory with a NaN.
-        ``|result - exact| <= smooth_error_bound(formula, beta, T)`` (``sound``: and
-        ``result <= exact``).
+        ``(...)`` smooth robustness in the computation dtype; NaN for a trajectory with a NaN.
+        ``|result - exact| <= smooth_error_bound(formula, beta, T)`` up to rounding
+        (``sound``: ``exact - bound - margin <= result <= exact``, module doc).
 
     Raises:
-        SignalError: as `stljax.robustness.robustness`.
-        ValueError: ``beta`` not a positive finite scalar, or an unknown ``until``.
+        SignalError: as `stljax.robustness.robustness` (a formula parsed with declared
+            signals needs exactly that many channels).
+        ValueError: ``beta`` not a scalar in `beta_range`, or an unknown ``until``.
     """
-    prep, x = _prepare(formula, signal, until, beta)
-    t = _check_time(t)
-    _check_time_range(t, x.shape[-2], prep.plan, truncate)
-    return _smooth_at(x, jnp.asarray(prep.weights), jnp.asarray(prep.bounds), beta,
-                      plan=prep.plan, t=int(t), sound=bool(sound), strict=prep.strict,
-                      truncate=bool(truncate))
+    def body(signal: jax.Array) -> Robustness:
+        prep, x, beta_x = _prepare(formula, signal, until, beta)
+        at = _check_time(t)
+        _check_time_range(at, x.shape[-2], prep.plan, truncate)
+        return _smooth_at(x, jnp.asarray(prep.weights), jnp.asarray(prep.bounds), beta_x,
+                          plan=prep.plan, t=int(at), sound=bool(sound), strict=prep.strict,
+                          truncate=bool(truncate))
+
+    return _in_computation_dtype(signal, dtype, body)
 
 
 def smooth_robustness_trace(
@@ -391,11 +455,12 @@ def smooth_robustness_trace(
     sound: bool = False,
     until: UntilConvention = "inclusive",
     truncate: bool = False,
+    dtype: str | np.dtype | type | None = None,
 ) -> Trace:
     """Smooth robustness at every time where it is defined.
 
     Args:
-        formula, signal, beta, sound, until, truncate: as `smooth_robustness`.
+        formula, signal, beta, sound, until, truncate, dtype: as `smooth_robustness`.
 
     Returns:
         ``(..., T - horizon(formula))`` trace (``(..., T)`` with ``truncate``).
@@ -403,18 +468,21 @@ def smooth_robustness_trace(
     Raises:
         SignalError, ValueError: as `smooth_robustness`.
     """
-    prep, x = _prepare(formula, signal, until, beta)
-    T = x.shape[-2]
-    required = 1 if truncate else prep.plan.horizon + 1
-    if T < required:
-        raise SignalError(
-            f"a robustness trace needs at least {required} samples (horizon "
-            f"{prep.plan.horizon}), but the signal has T={T}"
-            + ("" if truncate else "; pass truncate=True for the truncated semantics")
-        )
-    return _smooth_trace(x, jnp.asarray(prep.weights), jnp.asarray(prep.bounds), beta,
-                         plan=prep.plan, sound=bool(sound), strict=prep.strict,
-                         truncate=bool(truncate))
+    def body(signal: jax.Array) -> Trace:
+        prep, x, beta_x = _prepare(formula, signal, until, beta)
+        T = x.shape[-2]
+        required = 1 if truncate else prep.plan.horizon + 1
+        if T < required:
+            raise SignalError(
+                f"a robustness trace needs at least {required} samples (horizon "
+                f"{prep.plan.horizon}), but the signal has T={T}"
+                + ("" if truncate else "; pass truncate=True for the truncated semantics")
+            )
+        return _smooth_trace(x, jnp.asarray(prep.weights), jnp.asarray(prep.bounds), beta_x,
+                             plan=prep.plan, sound=bool(sound), strict=prep.strict,
+                             truncate=bool(truncate))
+
+    return _in_computation_dtype(signal, dtype, body)
 
 
 def smooth_robustness_fn(
@@ -430,7 +498,8 @@ def smooth_robustness_fn(
 
     For use inside a caller's ``jax.jit`` / ``jax.grad`` / ``jax.vmap`` (a planner's loss):
     the formula's structure is fixed here, the predicate numbers are constants of the
-    function, and nothing is validated at call time except the signal length.
+    function, and nothing is validated at call time except the signal's shape (and a
+    concrete ``beta``).
 
     Args:
         formula: the specification.
@@ -441,14 +510,15 @@ def smooth_robustness_fn(
     dtype = jnp.result_type(float) if dtype is None else dtype
     prep = _prepare_formula(formula, until, None, dtype)
     weights, bounds = prep.weights, prep.bounds
-    needed = weights.shape[0]
 
     def rho(signal: jax.Array, beta: jax.Array) -> jax.Array:
         signal = jnp.asarray(signal)
-        if signal.ndim < 2 or signal.shape[-1] < needed:
+        if signal.ndim < 2:
             raise SignalError(
-                f"signal must have shape (..., T, n >= {needed}), got {tuple(signal.shape)}"
+                f"signal must have shape (..., T, n), got {tuple(signal.shape)}"
             )
+        check_channels(signal.shape[-1], prep.preds, f" (shape {tuple(signal.shape)})")
+        _check_beta(beta, signal.dtype)
         _check_time_range(_check_time(t), signal.shape[-2], prep.plan, truncate)
         w = jnp.asarray(weights, signal.dtype)
         b = jnp.asarray(bounds, signal.dtype)

@@ -5,16 +5,19 @@ Soft max and soft min at temperature ``beta > 0``:
     smax_beta(x_1..x_k) = (1/beta) log sum_i exp(beta x_i)   in [max x, max x + log(k)/beta]
     smin_beta(x_1..x_k) = -smax_beta(-x_1..-x_k)             in [min x - log(k)/beta, min x]
 
-Both are positively homogeneous, ``smax_beta(x) = smax_1(beta x) / beta``, so everything here
-works in *scaled units* at temperature 1: the caller multiplies its inputs by ``beta`` once
-and divides the result by ``beta`` once (`stljax.smooth` scales the predicates), which keeps
-the compiled programs small. The functions are `lse2` (two terms), `lse_reduce`,
+Everything here works in the unit of the signal with the temperature ``beta`` as data (a
+traced scalar, default 1): ``smax_beta(a, b) = m + log1p(exp(-beta |a - b|)) / beta`` with
+``m = max(a, b)``. Only differences of values are multiplied by ``beta``, and they enter an
+``exp`` of a non-positive number, so no ``beta`` that is finite in the dtype overflows, whatever
+the signal's magnitude (scaling the values themselves by ``beta`` overflows for ``beta |x|``
+beyond the dtype's range). The functions are `lse2` (two terms), `lse_reduce`,
 `lse_cumulative` and `lse_sliding`, of a kind ``"max"`` or ``"min"``.
 
 `lse2` and `lse_reduce` have custom JVPs: values and gradients are finite for any finite input
 at any scale (``beta = 1e4`` included), the gradient is the soft-argmax weight vector (1/2,
 1/2 at a tie), and ``±inf`` entries (the identities used as padding, `FalseF`, empty windows)
 get weight 0 or a finite split, never ``0 * inf`` (the double-``where`` trick). NaN propagates.
+The derivative with respect to ``beta`` is ``(sum_i w_i x_i - out) / beta`` (``w`` the weights).
 
 Log-sum-exp is associative and nests exactly, ``smax(smax(A), smax(B)) = smax(A ∪ B)``, so the
 van Herk / Gil-Werman block prefix/suffix scheme of `stljax.windows` computes a sliding
@@ -24,10 +27,9 @@ associative operation with an identity (``jnp.minimum`` with +inf gives the exac
 so the exact kernels can share them; unlike the exact kernels' version it never combines a
 block with itself, so the operation need not be idempotent.
 
-The *sound* soft max subtracts ``log(k)`` (scaled units; ``log(k)/beta`` in the signal's unit),
-``k`` the number of terms, which puts it in ``[max x - log(k)/beta, max x]``; the soft min is
-already below the min. `SoftOps` applies that shift once per reduction with the static term
-counts.
+The *sound* soft max subtracts ``log(k)/beta``, ``k`` the number of terms, which puts it in
+``[max x - log(k)/beta, max x]``; the soft min is already below the min. `SoftOps` applies
+that shift once per reduction with the static term counts.
 
 Soft until is the direct definition with soft operations (inclusive convention,
 ``I = [t, t']``; strict: ``I = [t, t'-1]``):
@@ -35,7 +37,7 @@ Soft until is the direct definition with soft operations (inclusive convention,
     U(t) = smax over t' in [t+a, t+b] of smin(right(t'), smin left[I])
 
 one log-sum-exp over exactly the terms of each exact min/max, so its error is
-``log(b + 2) + log(b - a + 1)`` (scaled units) and the value at a time does not depend on
+``(log(b + 2) + log(b - a + 1)) / beta`` and the value at a time does not depend on
 which times are evaluated. It costs ``O(L w)`` for ``L`` evaluation times and a window of
 ``w = b - a + 1`` samples (``O(w)`` at the single time a planner evaluates), as one
 `jax.lax.scan` over the window offsets. The exact kernels' O(T) block and clamp-scan schemes
@@ -78,50 +80,60 @@ def identity(kind: Kind, dtype: jnp.dtype) -> jax.Array:
 # Stable log-sum-exp with finite gradients everywhere
 
 
-def _safe_weight(x: jax.Array, out: jax.Array, fallback: jax.Array, sign: float) -> jax.Array:
-    """``exp(sign * (x - out))`` where ``out`` is finite, else ``fallback``.
+def _safe_weight(
+    x: jax.Array, out: jax.Array, fallback: jax.Array, sign: float, beta: jax.Array | float
+) -> jax.Array:
+    """``exp(sign * beta * (x - out))`` where ``out`` is finite, else ``fallback``.
 
     Only used inside JVP rules (never differentiated), so the unselected branch may hold
     ``inf - inf`` without harm.
     """
     finite = jnp.isfinite(out)
-    return jnp.where(finite, jnp.exp(sign * (x - jnp.where(finite, out, 0.0))), fallback)
+    return jnp.where(finite, jnp.exp(sign * beta * (x - jnp.where(finite, out, 0.0))), fallback)
 
 
 def _sign(kind: Kind) -> float:
     return 1.0 if kind == "max" else -1.0
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
-def lse2(a: jax.Array, b: jax.Array, kind: Kind = "max") -> jax.Array:
-    """Soft max ``log(exp(a) + exp(b))`` (``kind="min"``: ``-log(exp(-a) + exp(-b))``).
+def _beta_term(w: jax.Array, x: jax.Array, out: jax.Array) -> jax.Array:
+    """``w * (x - out)``, 0 where the weight is 0 (``x`` or ``out`` infinite: no ``0 * inf``)."""
+    return jnp.where(w > 0, w * (x - jnp.where(jnp.isfinite(out), out, 0.0)), 0.0)
 
-    Exact at ``±inf``, NaN-propagating. The gradient is the pair of soft-argmax weights; where
-    the result is infinite (an infinite operand) it is 1 for the dominant operand and 1/2
-    each at a tie.
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def lse2(a: jax.Array, b: jax.Array, kind: Kind = "max", beta: jax.Array | float = 1.0
+         ) -> jax.Array:
+    """Soft max ``log(exp(beta a) + exp(beta b)) / beta`` (``kind="min"``: the soft min).
+
+    Exact at ``±inf``, NaN-propagating, no overflow for any ``beta > 0`` finite in the dtype.
+    The gradient is the pair of soft-argmax weights; where the result is infinite (an infinite
+    operand) it is 1 for the dominant operand and 1/2 each at a tie.
     """
     sign = _sign(kind)
     m = jnp.maximum(a, b) if kind == "max" else jnp.minimum(a, b)
     # A finite extreme: a - b is finite or ±inf. Otherwise (±inf, NaN) the extreme itself is
     # the value; the other branch is discarded and never differentiated (custom JVP below).
-    return jnp.where(jnp.isfinite(m), m + sign * jnp.log1p(jnp.exp(-jnp.abs(a - b))), m)
+    gap = beta * jnp.abs(a - b)
+    return jnp.where(jnp.isfinite(m), m + sign * jnp.log1p(jnp.exp(-gap)) / beta, m)
 
 
 @lse2.defjvp
 def _lse2_jvp(kind, primals, tangents):
-    a, b = primals
-    ta, tb = tangents
-    out = lse2(a, b, kind)
+    a, b, beta = primals
+    ta, tb, tbeta = tangents
+    out = lse2(a, b, kind, beta)
     sign = _sign(kind)
     wins = (a > b) if kind == "max" else (a < b)
     split = wins.astype(out.dtype) + 0.5 * (a == b).astype(out.dtype)
-    wa = _safe_weight(a, out, split, sign)
-    wb = _safe_weight(b, out, 1.0 - split, sign)
-    return out, wa * ta + wb * tb
+    wa = _safe_weight(a, out, split, sign, beta)
+    wb = _safe_weight(b, out, 1.0 - split, sign, beta)
+    d_beta = (_beta_term(wa, a, out) + _beta_term(wb, b, out)) / beta
+    return out, wa * ta + wb * tb + d_beta * tbeta
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
-def lse_reduce(x: jax.Array, kind: Kind = "max") -> jax.Array:
+def lse_reduce(x: jax.Array, kind: Kind = "max", beta: jax.Array | float = 1.0) -> jax.Array:
     """Soft max (or min) over the last axis, kept with size 1; safe at ``±inf`` like `lse2`.
 
     An empty axis gives the identity (``-inf`` for max, ``+inf`` for min). Where the result is
@@ -133,21 +145,22 @@ def lse_reduce(x: jax.Array, kind: Kind = "max") -> jax.Array:
     m = (jnp.max if kind == "max" else jnp.min)(x, axis=-1, keepdims=True)
     finite = jnp.isfinite(m)
     m_safe = jnp.where(finite, m, 0.0)
-    total = jnp.sum(jnp.exp(sign * (x - m_safe)), axis=-1, keepdims=True)
-    return jnp.where(finite, m_safe + sign * jnp.log(jnp.where(finite, total, 1.0)), m)
+    total = jnp.sum(jnp.exp(sign * beta * (x - m_safe)), axis=-1, keepdims=True)
+    return jnp.where(finite, m_safe + sign * jnp.log(jnp.where(finite, total, 1.0)) / beta, m)
 
 
 @lse_reduce.defjvp
 def _lse_reduce_jvp(kind, primals, tangents):
-    (x,), (tx,) = primals, tangents
-    out = lse_reduce(x, kind)
+    (x, beta), (tx, tbeta) = primals, tangents
+    out = lse_reduce(x, kind, beta)
     if x.shape[-1] == 0:
         return out, jnp.zeros_like(out)
     extreme = (jnp.max if kind == "max" else jnp.min)(x, axis=-1, keepdims=True)
     at = (x == extreme).astype(x.dtype)
     even = at / jnp.maximum(jnp.sum(at, axis=-1, keepdims=True), 1.0)
-    w = _safe_weight(x, out, even, _sign(kind))
-    return out, jnp.sum(w * tx, axis=-1, keepdims=True)
+    w = _safe_weight(x, out, even, _sign(kind), beta)
+    d_beta = jnp.sum(_beta_term(w, x, out), axis=-1, keepdims=True) / beta
+    return out, jnp.sum(w * tx, axis=-1, keepdims=True) + d_beta * tbeta
 
 
 # ---------------------------------------------------------------------------------------------
@@ -230,22 +243,29 @@ def associative_sliding(
 
 
 # ---------------------------------------------------------------------------------------------
-# Soft min/max of a kind, in scaled units (plain; `SoftOps` adds the sound shifts)
+# Soft min/max of a kind at temperature beta (plain; `SoftOps` adds the sound shifts)
 
 
-def lse_cumulative(x: jax.Array, kind: Kind, *, reverse: bool = False) -> jax.Array:
+def _lse_op(kind: Kind, beta: jax.Array | float) -> BinaryOp:
+    return lambda a, b: lse2(a, b, kind, beta)
+
+
+def lse_cumulative(
+    x: jax.Array, kind: Kind, beta: jax.Array | float = 1.0, *, reverse: bool = False
+) -> jax.Array:
     """Soft prefix (``reverse``: suffix) max or min along the last axis."""
-    return associative_cumulative(x, functools.partial(lse2, kind=kind), reverse=reverse)
+    return associative_cumulative(x, _lse_op(kind, beta), reverse=reverse)
 
 
-def lse_sliding(x: jax.Array, width: int, kind: Kind) -> jax.Array:
+def lse_sliding(x: jax.Array, width: int, kind: Kind, beta: jax.Array | float = 1.0
+                ) -> jax.Array:
     """Soft sliding-window max or min, ``(..., n)`` → ``(..., n - width + 1)``, O(n)."""
-    return associative_sliding(x, width, functools.partial(lse2, kind=kind),
-                               identity(kind, x.dtype))
+    return associative_sliding(x, width, _lse_op(kind, beta), identity(kind, x.dtype))
 
 
-def shift_down(x: jax.Array, counts: np.ndarray | int) -> jax.Array:
-    """``x - log(counts)``: the sound correction of a soft max over ``counts`` terms.
+def shift_down(x: jax.Array, counts: np.ndarray | int, beta: jax.Array | float = 1.0
+               ) -> jax.Array:
+    """``x - log(counts) / beta``: the sound correction of a soft max over ``counts`` terms.
 
     ``counts`` is static (a NumPy array broadcasting against ``x``, or an int); a count of 0
     (an empty window, whose value is already the identity) shifts by nothing.
@@ -253,27 +273,29 @@ def shift_down(x: jax.Array, counts: np.ndarray | int) -> jax.Array:
     logs = np.log(np.maximum(np.asarray(counts, dtype=np.float64), 1.0))
     if not np.any(logs):
         return x
-    return x - jnp.asarray(logs, x.dtype)
+    return x - jnp.asarray(logs, x.dtype) / beta
 
 
 class SoftOps:
-    """Soft min/max of a variant, in scaled units: ``sound`` shifts every soft max by ``-log k``.
+    """Soft min/max of a variant: ``sound`` shifts every soft max by ``-log(k) / beta``.
 
     Attributes:
         sound: the sound variant.
+        beta: the temperature (a scalar of the computation dtype, may be traced).
     """
 
-    def __init__(self, sound: bool) -> None:
+    def __init__(self, sound: bool, beta: jax.Array | float = 1.0) -> None:
         self.sound = bool(sound)
+        self.beta = beta
 
     def finish(self, x: jax.Array, kind: Kind, counts: np.ndarray | int) -> jax.Array:
         """Apply the sound shift to a plain soft ``kind`` over ``counts`` terms."""
         if self.sound and kind == "max":
-            return shift_down(x, counts)
+            return shift_down(x, counts, self.beta)
         return x
 
     def two(self, a: jax.Array, b: jax.Array, kind: Kind) -> jax.Array:
-        return self.finish(lse2(a, b, kind), kind, 2)
+        return self.finish(lse2(a, b, kind, self.beta), kind, 2)
 
     def many(self, xs: list[jax.Array], kind: Kind) -> jax.Array:
         """Soft ``kind`` of several equally shaped arrays (one log-sum-exp)."""
@@ -282,11 +304,11 @@ class SoftOps:
         if len(xs) == 2:
             return self.two(xs[0], xs[1], kind)
         stacked = jnp.stack(xs, axis=-1)
-        return self.finish(lse_reduce(stacked, kind)[..., 0], kind, len(xs))
+        return self.finish(lse_reduce(stacked, kind, self.beta)[..., 0], kind, len(xs))
 
     def reduce(self, x: jax.Array, kind: Kind) -> jax.Array:
         """Soft ``kind`` over the last axis, kept as an axis of size 1."""
-        return self.finish(lse_reduce(x, kind), kind, x.shape[-1])
+        return self.finish(lse_reduce(x, kind, self.beta), kind, x.shape[-1])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -306,7 +328,7 @@ def soft_until(
     terms: ``O(length * width)`` work, ``O(length)`` memory.
 
     Args:
-        left: ``(B, m)`` left operand at times ``lo .. lo + m - 1`` (in scaled units).
+        left: ``(B, m)`` left operand at times ``lo .. lo + m - 1``.
         right: ``(B, m - start)`` right operand at times ``lo + start ..``.
         start: ``a``, the window start.
         width: the last window offset, ``b - a`` (any larger offset reads only padding).
@@ -328,8 +350,9 @@ def soft_until(
     position = np.arange(length)
     # The running soft inner of left over [t, t'] is kept plain (no sound shift): it nests
     # into one log-sum-exp with right(t'), whose sound shift counts all the terms.
+    beta = ops.beta
     if start > 0:
-        held = lse_sliding(pad_end(left, length + start - 1, inner_id), start, inner)
+        held = lse_sliding(pad_end(left, length + start - 1, inner_id), start, inner, beta)
     else:
         held = jnp.full(left.shape[:-1] + (length,), inner_id, dtype)
     acc = jnp.full(left.shape[:-1] + (length,), outer_id, dtype)
@@ -340,16 +363,16 @@ def soft_until(
         l_d = lax.dynamic_slice_in_dim(left_p, start + d, length, axis=-1)
         r_d = lax.dynamic_slice_in_dim(right_p, d, length, axis=-1)
         if strict:
-            term = lse2(r_d, held, inner)
-            held = lse2(held, l_d, inner)
+            term = lse2(r_d, held, inner, beta)
+            held = lse2(held, l_d, inner, beta)
             n_left = jnp.clip(m - position, 0, start + d)
         else:
-            held = lse2(held, l_d, inner)
-            term = lse2(r_d, held, inner)
+            held = lse2(held, l_d, inner, beta)
+            term = lse2(r_d, held, inner, beta)
             n_left = jnp.clip(m - position, 0, start + d + 1)
         if shift_inner:  # the sound soft max over right(t') and the held samples
-            term = term - jnp.log((n_left + 1).astype(dtype))
-        return (lse2(acc, term, outer), held), None
+            term = term - jnp.log((n_left + 1).astype(dtype)) / beta
+        return (lse2(acc, term, outer, beta), held), None
 
     (acc, _), _ = lax.scan(offset, (acc, held), jnp.arange(width + 1))
     return ops.finish(acc, outer, np.clip(n_right - position, 0, width + 1))

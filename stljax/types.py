@@ -16,11 +16,12 @@ ArrayLike: TypeAlias = jax.typing.ArrayLike
 #: A signal: ``(..., T, n)`` float array, T samples of n channels (leading batch dimensions).
 Signal: TypeAlias = jax.Array
 
-#: A robustness trace: ``(..., L)`` float array, one value per evaluation time.
-Trace: TypeAlias = jax.Array
+#: A robustness trace: ``(..., L)`` float array, one value per evaluation time (a NumPy
+#: array for float64 results while JAX's x64 is off, see `stljax.robustness`).
+Trace: TypeAlias = jax.Array | np.ndarray
 
-#: Robustness at one time: ``(...)`` float array, one value per trajectory.
-Robustness: TypeAlias = jax.Array
+#: Robustness at one time: ``(...)`` float array, one value per trajectory (as `Trace`).
+Robustness: TypeAlias = jax.Array | np.ndarray
 
 #: A NumPy dtype or anything `numpy.dtype` accepts.
 DTypeLike: TypeAlias = np.dtype | type | str

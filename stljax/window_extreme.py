@@ -34,6 +34,7 @@ import math
 import jax
 import jax.numpy as jnp
 
+from stljax.evaluation import predicate_value
 from stljax.robustness import PlanNode
 
 __all__ = ["pointwise_critical", "pointwise_value", "window_extreme"]
@@ -59,11 +60,8 @@ def pointwise_value(
         return jnp.full(samples.shape[:-1], jnp.inf if kind == "true" else -jnp.inf,
                         samples.dtype)
     if kind == "pred":
-        value = None
-        for c in node.channels:  # the kernel's arithmetic, in its order
-            term = samples[..., c] * weights[c, node.index]
-            value = term if value is None else value + term
-        return value - bounds[node.index]
+        return predicate_value([samples[..., c] for c in node.channels],  # the kernel's
+                               [weights[c, node.index] for c in node.channels], bounds[node.index])
     values = [pointwise_value(child, samples, weights, bounds) for child in node.children]
     if kind == "not":
         return -values[0]

@@ -356,13 +356,16 @@ def double_integrator_toml(
 
 def engine_outputs(entry, formula, signal, *, engine: str, **options):
     """``entry``'s results (`robustness` or `robustness_trace`) from the JAX kernels and from
-    the CPU ``engine``, as NumPy arrays; the CPU engines return JAX arrays of the same dtype
-    and shape."""
+    the CPU ``engine``, as NumPy arrays; both engines return the same array type (NumPy for
+    float64 while x64 is off, else JAX), dtype and shape."""
     import jax  # here: most tests that import helpers do not need it
 
-    jax_out = np.asarray(entry(formula, signal, engine="jax", **options))
+    jax_raw = entry(formula, signal, engine="jax", **options)
     cpu_out = entry(formula, signal, engine=engine, **options)
-    assert isinstance(cpu_out, jax.Array)
+    numpy_result = cpu_out.dtype == np.float64 and not jax.config.read("jax_enable_x64")
+    assert isinstance(cpu_out, np.ndarray if numpy_result else jax.Array)
+    assert isinstance(jax_raw, np.ndarray if numpy_result else jax.Array)
+    jax_out = np.asarray(jax_raw)
     assert cpu_out.dtype == jax_out.dtype and cpu_out.shape == jax_out.shape
     return jax_out, np.asarray(cpu_out)
 

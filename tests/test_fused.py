@@ -170,10 +170,10 @@ def test_auto_runs_fused_for_large_batches(monkeypatch):
 
 def test_engine_errors():
     spec = always(pred(0), 0, 1)
-    with pytest.raises(SignalError, match=r"engine='fused' cannot run this signal: .*float16"):
-        robustness(spec, np.zeros((2, 1), np.float16), engine="fused")
     with pytest.raises(SignalError, match=r"engine='fused' .*traced .*use robustness_fn"):
         jax.jit(lambda s: robustness_trace(spec, s, engine="fused"))(np.zeros((2, 1)))
+    # float16 is computed in float32 on every engine (test_robustness_dtype.py)
+    assert robustness(spec, np.zeros((2, 1), np.float16), engine="fused").dtype == np.float32
 
 
 def test_empty_batches_and_formulas_without_predicates():

@@ -143,12 +143,11 @@ def test_engine_errors():
     with pytest.raises(ValueError,
                        match=r"engine must be one of \('auto', 'jax', 'native', 'fused'\)"):
         robustness(spec, np.zeros((2, 1)), engine="numba")
-    with pytest.raises(SignalError, match=r"engine='native' cannot run this signal: .*float16"):
-        robustness_trace(spec, np.zeros((2, 1), np.float16), engine="native")
     with pytest.raises(SignalError, match=r"engine='native' .*traced .*use robustness_fn"):
         jax.jit(lambda s: robustness(spec, s, engine="native"))(np.zeros((2, 1)))
-    # auto falls back to the JAX kernels where the native engine cannot run
-    assert robustness(spec, np.ones((2, 1), np.float16)).dtype == np.float16
+    # float16 is computed in float32 on every engine (test_robustness_dtype.py)
+    assert robustness_trace(spec, np.zeros((2, 1), np.float16), engine="native").dtype == (
+        np.float32)
     assert "native" in ENGINES
 
 

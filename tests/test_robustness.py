@@ -11,6 +11,7 @@ import functools
 import importlib
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -259,18 +260,22 @@ def test_recorded_evaluation_equals_the_stored_one(formula, seed, until_conventi
     strict = until_convention == "strict"
     hi = length - 1 - horizon(formula)
     got = np.asarray(robustness_trace(formula, signal, until=until_convention))
-    recorded, record = robustness_module._evaluate(
-        plan, jnp.asarray(signal), jnp.asarray(weights), jnp.asarray(bounds), 0, hi,
-        strict=strict, truncate=False, record=True,
-    )
-    np.testing.assert_allclose(np.asarray(recorded), got, rtol=1e-12, atol=1e-12)
-    assert record[()][1] is recorded
+    with jax.enable_x64(True):  # the internal evaluator in float64, as `robustness` runs it
+        recorded, record = robustness_module._evaluate(
+            plan, jnp.asarray(signal), jnp.asarray(weights), jnp.asarray(bounds), 0, hi,
+            strict=strict, truncate=False, record=True,
+        )
+        assert record[()][1] is recorded
+        recorded = np.asarray(recorded)
+    np.testing.assert_allclose(recorded, got, rtol=1e-12, atol=1e-12)
     rho = np.asarray(robustness(formula, signal, until=until_convention))
-    at_0, _ = robustness_module._evaluate(
-        plan, jnp.asarray(signal), jnp.asarray(weights), jnp.asarray(bounds), 0, 0,
-        strict=strict, truncate=False, record=True, nan_check=True,
-    )
-    np.testing.assert_allclose(np.asarray(at_0)[:, 0], rho, rtol=1e-12, atol=1e-12)
+    with jax.enable_x64(True):
+        at_0, _ = robustness_module._evaluate(
+            plan, jnp.asarray(signal), jnp.asarray(weights), jnp.asarray(bounds), 0, 0,
+            strict=strict, truncate=False, record=True, nan_check=True,
+        )
+        at_0 = np.asarray(at_0)
+    np.testing.assert_allclose(at_0[:, 0], rho, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -361,10 +366,10 @@ def test_infinite_samples_follow_ieee():
 # Dtypes and shapes
 
 
-def test_integer_and_bool_signals_become_the_default_float():
+def test_integer_and_bool_signals_become_float64():
     ints = np.array([[1], [2], [3]], dtype=np.int32)
     got = robustness_trace(always(P, 0, 1), ints)
-    assert got.dtype == jnp.result_type(float)
+    assert got.dtype == np.float64  # whatever JAX's x64 setting (test_robustness_dtype.py)
     np.testing.assert_array_equal(np.asarray(got), [1.0, 2.0])
     assert float(robustness(P, [[True]])) == 1.0
     assert float(robustness(P, [[2], [3]])) == 2.0  # nested lists
@@ -413,7 +418,7 @@ def test_trace_of_minimal_length_and_empty_batch():
             r"t must be in \[0, T-1\] = \[0, 4\], got 5",
         ),
         (lambda: robustness(P, np.zeros((5, 1)), 1.5), r"t must be an integer time step, got 1.5"),
-        (lambda: robustness(P, np.array([["a"], ["b"]])), r"real numeric array, got dtype <U1"),
+        (lambda: robustness(P, np.array([["a"], ["b"]])), r"must hold real numbers, got dtype <U1"),
         (lambda: robustness(P, np.zeros((2, 1), complex)), r"got dtype complex128"),
         (lambda: robustness(P, [[1.0], [1.0, 2.0]]), r"signal is not a numeric array"),
     ],

@@ -45,7 +45,8 @@ def test_inside_a_jit_matches_reference(formula, t, seed, until_convention, trun
     length = t + 1 + (int(rng.integers(0, 3)) if truncate else horizon(formula))
     signal = rng.normal(size=(3, length, 2))
     rho = robustness_fn(formula, t=t, until=until_convention, truncate=truncate)
-    got = np.asarray(jax.jit(lambda s: rho(s))(signal))  # the caller's jit, default options
+    with jax.enable_x64(True):  # float64 in the caller's jit needs x64 (robustness_fn's doc)
+        got = np.asarray(jax.jit(lambda s: rho(s))(signal))  # the caller's jit, default options
     expected = [
         reference_robustness(formula, s, t, until=until_convention, truncate=truncate)
         for s in signal
@@ -60,7 +61,8 @@ def test_same_values_as_robustness_with_nan_and_inf():
     signal[2, 3, 1] = np.nan  # a read channel
     signal[3, 0, 0] = np.inf
     rho = jax.jit(robustness_fn(NAV_LIKE))
-    got = np.asarray(rho(signal))
+    with jax.enable_x64(True):  # float64, as `robustness` computes the float64 signal
+        got = np.asarray(rho(signal))
     np.testing.assert_array_equal(got, np.asarray(robustness(NAV_LIKE, signal)))
     assert np.isnan(got[1]) and np.isnan(got[2]) and not np.isnan(got[[0, 3, 4]]).any()
 
@@ -77,7 +79,8 @@ def test_vmap_grad_and_scan_in_a_callers_computation():
         total, _ = jax.lax.scan(lambda c, x: (c + rho(x).sum(), None), 0.0, s)
         return per_batch, grad, total
 
-    per_batch, grad, total = caller(signal)
+    with jax.enable_x64(True):  # float64, as `robustness` computes the float64 signal
+        per_batch, grad, total = caller(signal)
     expected = np.asarray(robustness(spec, signal))
     np.testing.assert_allclose(np.asarray(per_batch), expected)
     np.testing.assert_allclose(float(total), expected.sum())

@@ -249,7 +249,9 @@ def test_traceable_function_matches_public_one_under_jit_and_vmap():
     spec = eventually(P0, 0, 6) & always(P1 | P0, 0, 8)
     x = np.random.default_rng(2).normal(size=(4, 12, 2))
     fn = smooth_robustness_fn(spec, sound=True)
-    batched = jax.jit(jax.vmap(fn, in_axes=(0, None)))(jnp.asarray(x), 9.0)
+    with jax.enable_x64(True):  # the traced function runs in the caller's configuration
+        batched = jax.jit(jax.vmap(fn, in_axes=(0, None)))(jnp.asarray(x), 9.0)
+    assert batched.dtype == np.float64
     np.testing.assert_allclose(batched, smooth_robustness(spec, x, beta=9.0, sound=True),
                                rtol=1e-12)
 

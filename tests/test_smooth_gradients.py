@@ -29,6 +29,15 @@ SPECS = {
 }
 
 
+@pytest.fixture(autouse=True)
+def float64_gradients():
+    """Each test checks gradients to float64 precision (central differences with h = 1e-6,
+    rtol 1e-12 at ties), in a local ``jax.enable_x64(True)``: `smooth_robustness_fn` runs in
+    its caller's configuration (the session stays in JAX's default one)."""
+    with jax.enable_x64(True):
+        yield
+
+
 def _value_and_grad(spec, **kw):
     fn = smooth_robustness_fn(spec, **kw)
     value = jax.jit(fn)

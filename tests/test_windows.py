@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given
@@ -83,8 +84,9 @@ def test_until_suffix_matches_brute_force(series, strict):
 
 def test_until_window_block_boundaries_by_hand():
     # width 1 (blocks of 2): B(s) = max(min(r[s], l[s]), min(r[s+1], l[s], l[s+1]))
-    left = np.array([5.0, 1.0, 4.0, 3.0, 2.0])
-    right = np.array([0.0, 6.0, 2.0, 7.0, 1.0])
+    # the primitives take JAX arrays, as the kernels pass them (float32 with x64 off)
+    left = jnp.asarray([5.0, 1.0, 4.0, 3.0, 2.0])
+    right = jnp.asarray([0.0, 6.0, 2.0, 7.0, 1.0])
     got = np.asarray(windows.until_window(left, right, 1))
     np.testing.assert_array_equal(got, [1.0, 1.0, 3.0, 3.0])
     strict = np.asarray(windows.until_window(left, right, 1, strict=True))
@@ -92,12 +94,12 @@ def test_until_window_block_boundaries_by_hand():
 
 
 def test_primitives_propagate_nan():
-    x = np.array([[1.0, np.nan, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]])
+    x = jnp.asarray([[1.0, np.nan, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]])
     got = np.asarray(windows.sliding(x, 5, "max"))
     np.testing.assert_array_equal(np.isnan(got), [[True, True, False, False]])
     left = np.ones(8)
     left[4] = np.nan
-    right = np.full(8, 2.0)
+    left, right = jnp.asarray(left), jnp.full(8, 2.0)
     got = np.asarray(windows.until_window(left, right, 3))
     np.testing.assert_array_equal(np.isnan(got), [False, True, True, True, True])
     assert np.isnan(np.asarray(windows.until_suffix(left, right))[:5]).all()
