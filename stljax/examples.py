@@ -85,9 +85,12 @@ def go_to_goal(n: int = 1000, *, seed: int = 0, duration: float = 20.0) -> Examp
         An `Example` for `GO_TO_GOAL_SPEC`.
     """
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
+        shown = n.item() if isinstance(n, np.generic) else n  # no NumPy repr
+        raise ValueError(f"n must be a positive integer, got {shown!r}")
     if not duration >= 20.0:
-        raise ValueError(f"duration must be >= 20 s (the goal window ends at 20 s), got {duration}")
+        raise ValueError(
+            f"duration must be >= 20 s (the goal window ends at 20 s), got {float(duration)}"
+        )
     rng = np.random.default_rng(seed)
     steps = int(round(duration / DT))
     names = np.array(list(_WAYPOINTS))

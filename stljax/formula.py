@@ -5,7 +5,10 @@ Time inside a formula is in integer steps. Intervals are closed, ``[start, end]`
 window reaches the last sample of the signal (or of the planning horizon).
 
 A `Predicate` is the linear inequality ``sum_i coefficients[i] * s[channels[i]] - bound >= 0``;
-its robustness is the left-hand side.
+its robustness is the left-hand side. The predicates that `stljax.parse` builds also carry a
+`SpecContext` (the declared signal names and ``dt``), which equality and hashing ignore: it lets
+``str(spec)`` print the names and seconds the user wrote, and the robustness functions check
+that a signal has exactly the declared channels (`spec_context`).
 
 >>> from stljax.formula import Predicate, always, eventually
 >>> near_wall = Predicate(channels=(0,), coefficients=(1.0,), bound=0.5)
@@ -18,12 +21,16 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Iterable
 from collections.abc import Iterator
 from collections.abc import Sequence
 from dataclasses import dataclass
 from dataclasses import field
 
 from stljax.errors import FormulaError
+from stljax.errors import SignalError
+
+_DT_TOLERANCE = 1e-9  # relative: how close to a multiple of dt a bound in seconds must be
 
 
 class Formula:
@@ -53,6 +60,129 @@ class Formula:
         return to_string(self)
 
 
+def show_value(value: object) -> str:
+    """How messages show a value: a NumPy or JAX scalar as the Python number (``0.2``, never
+    ``np.float64(0.2)``), anything else by its ``repr``."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        return repr(int(value))
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        return repr(float(value))
+    if getattr(value, "shape", None) == () and getattr(value, "dtype", None) is not None:
+        try:
+            return show_value(value.item())  # 0-d NumPy or JAX arrays
+        except (TypeError, ValueError, AttributeError):
+            pass
+    return repr(value)
+
+
+@dataclass(frozen=True)
+class SpecContext:
+    """What `stljax.parse` was told about a specification, kept on the predicates it builds.
+
+    Attributes:
+        signals: the declared name of each channel, ``None`` for a channel without a name (a
+            mapping with gaps); ``None`` when no names were declared. ``len(signals)`` is the
+            declared channel count.
+        dt: the sampling period in seconds when interval bounds were written in seconds, else
+            ``None`` (bounds in steps).
+    """
+
+    signals: tuple[str | None, ...] | None = None
+    dt: float | None = None
+
+    @property
+    def n_declared(self) -> int | None:
+        """The declared channel count (``None``: no signals declared)."""
+        return None if self.signals is None else len(self.signals)
+
+    def names(self) -> str:
+        """The declared names for messages: ``x, y, v``."""
+        signals = self.signals or ()
+        return ", ".join(name or f"s[{i}]" for i, name in enumerate(signals))
+
+
+def shared_context(leaves: Iterable[Predicate | TrueF | FalseF]) -> SpecContext | None:
+    """The context that every leaf carrying one agrees on, else ``None`` (no leaf carries one,
+    or two carry different ones). Leaves built by hand carry none."""
+    found: SpecContext | None = None
+    for leaf in leaves:
+        context = leaf.context
+        if context is None:
+            continue
+        if found is not None and context != found:
+            return None
+        found = context
+    return found
+
+
+def spec_context(formula: Formula) -> SpecContext | None:
+    """The `SpecContext` of a formula built by `stljax.parse` (see `shared_context`)."""
+    return shared_context(
+        node for node in walk(formula) if isinstance(node, Predicate | TrueF | FalseF)
+    )
+
+
+def check_channels(n: int, formula: Formula | Iterable[Predicate], where: str = "") -> int:
+    """The channel count ``formula`` reads, after checking a signal of ``n`` channels.
+
+    One rule for the API and the command line: a formula parsed with declared signals (its
+    `SpecContext`) needs exactly the declared channels; any other formula at least the
+    channels it reads.
+
+    Args:
+        n: the signal's channel count.
+        formula: the formula, or its predicates.
+        where: appended to the messages (e.g. the signal's shape or file).
+
+    Raises:
+        SignalError: naming both counts (and the declared names).
+    """
+    preds = tuple(
+        (node for node in walk(formula) if isinstance(node, Predicate))
+        if isinstance(formula, Formula) else formula
+    )
+    needed = max((p.n_channels for p in preds), default=0)
+    context = shared_context(preds)
+    declared = None if context is None else context.n_declared
+    if declared is not None and needed > declared:
+        raise SignalError(
+            f"formula reads channel {needed - 1}, beyond the {declared} declared signals "
+            f"({context.names()}){where}"
+        )
+    if declared is not None and n != declared:
+        raise SignalError(
+            f"signal has {n} channels but the formula was parsed with {declared} declared "
+            f"signals ({context.names()}){where}"
+        )
+    if n < needed:
+        raise SignalError(
+            f"formula reads channel {needed - 1}, so it needs {needed} channels, but the "
+            f"signal has {n}{where}"
+        )
+    return needed
+
+
+def seconds_to_steps(seconds: float, dt: float) -> int | None:
+    """``seconds / dt`` as a whole number of steps, or ``None`` when ``seconds`` is not a
+    multiple of ``dt`` (to a relative tolerance of 1e-9, the parser's rule)."""
+    ratio = seconds / dt
+    steps = round(ratio)
+    if abs(ratio - steps) > _DT_TOLERANCE * max(1.0, abs(ratio)):
+        return None
+    return int(steps)
+
+
+def steps_to_seconds_text(steps: int, dt: float) -> str:
+    """The shortest decimal text of ``steps * dt`` seconds that `seconds_to_steps` reads back
+    as ``steps`` (``50`` steps at ``dt = 0.1`` is ``"5"``)."""
+    seconds = steps * dt
+    for digits in range(1, 18):
+        text = repr(float(f"{seconds:.{digits}g}"))  # "50.0", not "5e+01"
+        if seconds_to_steps(float(text), dt) == steps:
+            return text[:-2] if text.endswith(".0") else text
+    return repr(seconds)
+
+
 def _check_formula(value: object, operator: str) -> Formula:
     if not isinstance(value, Formula):
         raise TypeError(f"operand of {operator!r} must be a Formula, got {type(value).__name__}")
@@ -65,7 +195,9 @@ def _check_step(value: object, what: str) -> int:
     if not isinstance(value, numbers.Integral):
         if isinstance(value, numbers.Real) and float(value).is_integer():
             return int(value)
-        raise FormulaError(f"{what} must be an integer number of steps, got {value!r}")
+        raise FormulaError(
+            f"{what} must be an integer number of steps, got {show_value(value)}"
+        )
     return int(value)
 
 
@@ -75,7 +207,7 @@ def _check_real(value: object, what: str) -> float:
             return float(value)  # also NumPy and 0-d JAX scalars
         except (TypeError, ValueError):
             pass
-    raise FormulaError(f"{what} must be a real number, got {value!r}")
+    raise FormulaError(f"{what} must be a real number, got {show_value(value)}")
 
 
 def _check_interval(start: object, end: object) -> tuple[int, int | None]:
@@ -92,12 +224,16 @@ def _check_interval(start: object, end: object) -> tuple[int, int | None]:
 
 @dataclass(frozen=True)
 class TrueF(Formula):
-    """The constant true: robustness +inf."""
+    """The constant true: robustness +inf. ``context`` as for `Predicate`."""
+
+    context: SpecContext | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
 class FalseF(Formula):
-    """The constant false: robustness -inf."""
+    """The constant false: robustness -inf. ``context`` as for `Predicate`."""
+
+    context: SpecContext | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -109,12 +245,15 @@ class Predicate(Formula):
         coefficients: one finite coefficient per channel, not all zero.
         bound: finite right-hand side.
         name: optional label for diagnostics; ignored by equality and hashing.
+        context: the `SpecContext` of the specification `stljax.parse` built it from (names
+            and dt, for printing and channel checks); ignored by equality, hashing and repr.
     """
 
     channels: tuple[int, ...]
     coefficients: tuple[float, ...]
     bound: float = 0.0
     name: str | None = field(default=None, compare=False)
+    context: SpecContext | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         channels = tuple(_check_step(c, "channel index") for c in self.channels)
@@ -133,9 +272,11 @@ class Predicate(Formula):
             raise FormulaError(f"predicate coefficients must be finite, got {coefficients}")
         if all(c == 0.0 for c in coefficients):
             raise FormulaError("predicate coefficients are all zero")
+        if self.context is not None and not isinstance(self.context, SpecContext):
+            raise TypeError(f"context must be a SpecContext, got {type(self.context).__name__}")
         bound = _check_real(self.bound, "predicate bound")
         if not math.isfinite(bound):
-            raise FormulaError(f"predicate bound must be finite, got {self.bound!r}")
+            raise FormulaError(f"predicate bound must be finite, got {bound!r}")
         # Canonical order by channel so equal inequalities compare equal.
         order = sorted(range(len(channels)), key=channels.__getitem__)
         object.__setattr__(self, "channels", tuple(channels[i] for i in order))
@@ -151,7 +292,8 @@ class Predicate(Formula):
         """The predicate whose robustness is minus this one's."""
         name = None if self.name is None else f"!{self.name}"
         return Predicate(
-            self.channels, tuple(-c for c in self.coefficients), -self.bound, name=name
+            self.channels, tuple(-c for c in self.coefficients), -self.bound, name=name,
+            context=self.context,
         )
 
 
@@ -381,9 +523,9 @@ def nnf(formula: Formula) -> Formula:
 
 def _nnf(node: Formula, negate: bool) -> Formula:
     if isinstance(node, TrueF):
-        return FalseF() if negate else node
+        return FalseF(context=node.context) if negate else node
     if isinstance(node, FalseF):
-        return TrueF() if negate else node
+        return TrueF(context=node.context) if negate else node
     if isinstance(node, Predicate):
         return node.negated() if negate else node
     if isinstance(node, Not):

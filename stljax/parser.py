@@ -41,9 +41,10 @@ Semantics of the pieces:
 * Interval bounds are steps (whole numbers) unless ``dt`` is given; then they are seconds and
   must be multiples of ``dt``: ``ev_[15,20]`` with ``dt=0.1`` is steps ``[150, 200]``.
 
-``parse(to_string(phi)) == phi`` for every formula, and
+``parse(to_string(phi)) == phi`` for every formula built by hand, and
 ``parse(to_string(phi, names), signals=names) == phi``: an ``a op b op c`` chain gives one
-n-ary node, and parentheses keep nested nodes nested.
+n-ary node, and parentheses keep nested nodes nested. A parsed formula prints with the names
+and seconds it was written in, ``parse(str(spec), signals=..., dt=...) == spec``.
 
 >>> from stljax.parser import parse
 >>> from stljax.regions import Polytope
@@ -51,7 +52,9 @@ n-ary node, and parentheses keep nested nodes nested.
 >>> phi = parse("G[0,10](x - y <= 1) & F[2,5] (x, y) in goal", signals=["x", "y"],
 ...             regions={"goal": goal})
 >>> str(phi.operands[0])
-'G[0,10](s[0] - s[1] <= 1.0)'
+'G[0,10](x - y <= 1.0)'
+>>> str(parse("F[5,8](x >= 1)", signals=["x"], dt=0.1))  # seconds stay seconds
+'F[5,8](x >= 1.0)'
 """
 
 from __future__ import annotations
@@ -78,8 +81,11 @@ from stljax.formula import Not
 from stljax.formula import Or
 from stljax.formula import Predicate
 from stljax.formula import Release
+from stljax.formula import SpecContext
 from stljax.formula import TrueF
 from stljax.formula import Until
+from stljax.formula import seconds_to_steps
+from stljax.formula import show_value
 from stljax.lexer import Token
 from stljax.lexer import tokenize
 from stljax.regions import Polytope
@@ -104,7 +110,6 @@ RESERVED_WORDS = frozenset(
 """Words of the syntax that cannot name a signal, a region or a constant."""
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
-_DT_TOLERANCE = 1e-9
 
 
 # ---------------------------------------------------------------------------------------------
@@ -133,7 +138,9 @@ def parse(
             converted to steps; otherwise they are steps.
 
     Returns:
-        The formula; time in steps.
+        The formula; time in steps. Its predicates carry the declared names and ``dt`` (a
+        `stljax.formula.SpecContext`, ignored by equality): ``str(formula)`` prints them, and
+        the robustness functions then require exactly the declared channel count.
 
     Raises:
         ParseError: the text is not a valid specification (message with line, column and a
@@ -164,6 +171,19 @@ class _Environment:
     regions: dict[str, Polytope]
     constants: dict[str, float | tuple[float, ...]]
     dt: float | None
+
+    @property
+    def context(self) -> SpecContext | None:
+        """The context the predicates carry (None when neither signals nor dt were given)."""
+        if self.n_declared is None and self.dt is None:
+            return None
+        signals = None
+        if self.n_declared is not None:
+            names: list[str | None] = [None] * self.n_declared
+            for name, index in self.signals.items():
+                names[index] = name
+            signals = tuple(names)
+        return SpecContext(signals, self.dt)
 
     @classmethod
     def build(cls, signals, regions, constants, dt) -> _Environment:
@@ -211,9 +231,9 @@ class _Environment:
 
         if dt is not None:
             if isinstance(dt, bool) or not isinstance(dt, numbers.Real):
-                raise TypeError(f"dt must be a number of seconds, got {dt!r}")
+                raise TypeError(f"dt must be a number of seconds, got {show_value(dt)}")
             if not (math.isfinite(dt) and dt > 0):
-                raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+                raise ValueError(f"dt must be a finite number > 0, got {show_value(dt)}")
             dt = float(dt)
         return cls(signal_map, n_declared, region_map, constant_map, dt)
 
@@ -232,9 +252,11 @@ class _Environment:
 def _constant_value(name: str, value: object) -> float | tuple[float, ...]:
     def number(v: object) -> float:
         if isinstance(v, bool) or not isinstance(v, numbers.Real):
-            raise TypeError(f"constant {name!r} must be a number or a list of numbers: {value!r}")
+            raise TypeError(
+                f"constant {name!r} must be a number or a list of numbers: {show_value(value)}"
+            )
         if not math.isfinite(v):
-            raise ValueError(f"constant {name!r} must be finite, got {value!r}")
+            raise ValueError(f"constant {name!r} must be finite, got {show_value(value)}")
         return float(v)
 
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
@@ -243,7 +265,9 @@ def _constant_value(name: str, value: object) -> float | tuple[float, ...]:
         return tuple(number(v) for v in value.tolist())
     if isinstance(value, Sequence) and not isinstance(value, str):
         return tuple(number(v) for v in value)
-    raise TypeError(f"constant {name!r} must be a number or a list of numbers, got {value!r}")
+    raise TypeError(
+        f"constant {name!r} must be a number or a list of numbers, got {show_value(value)}"
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -487,14 +511,13 @@ class _Parser:
                     token.position,
                 )
             return int(value)
-        ratio = value / dt
-        steps = round(ratio)
-        if abs(ratio - steps) > _DT_TOLERANCE * max(1.0, abs(ratio)):
+        steps = seconds_to_steps(value, dt)
+        if steps is None:
             raise self.error(
                 f"interval bound {label} s is not a multiple of dt = {dt!r} s",
                 token.position,
             )
-        return int(steps)
+        return steps
 
     # -- comparisons and memberships ------------------------------------------------------------
 
@@ -524,7 +547,7 @@ class _Parser:
                     f"{len(channels)} channel{'s' if len(channels) != 1 else ''}",
                     region_start,
                 )
-            return self.item(region.inside(channels), left.start)
+            return self.item(region.inside(channels, context=self.env.context), left.start)
         return left
 
     def predicate(self, robustness: _Linear, start: int) -> Predicate:
@@ -539,6 +562,7 @@ class _Parser:
                 tuple(terms[ch] for ch in channels),
                 0.0 - robustness.constant,  # no -0.0
                 name=text,
+                context=self.env.context,
             )
         except FormulaError as exc:
             raise self.error(f"invalid comparison {text!r}: {exc}", start) from None
@@ -739,9 +763,9 @@ class _Parser:
         token = self.advance()
         text = token.text
         if text == "true":
-            return self.item(TrueF(), token.position)
+            return self.item(TrueF(context=self.env.context), token.position)
         if text == "false":
-            return self.item(FalseF(), token.position)
+            return self.item(FalseF(context=self.env.context), token.position)
         if text == "s" and self.at("["):
             return self.indexed_channel(token)
         if text == "X" and self.at("("):

@@ -28,7 +28,9 @@ from stljax.errors import RegionError
 from stljax.formula import Formula
 from stljax.formula import Not
 from stljax.formula import Predicate
+from stljax.formula import SpecContext
 from stljax.formula import conj
+from stljax.formula import show_value
 
 _NORM_TOLERANCE = 1e-12
 _EMPTY_TOLERANCE = 1e-9
@@ -192,7 +194,7 @@ class Polytope:
     def shrink(self, margin: float) -> Polytope:
         """Move every face inward by ``margin`` (outward if negative): ``G x <= l - margin``."""
         if not math.isfinite(margin):
-            raise RegionError(f"margin must be finite, got {margin}")
+            raise RegionError(f"margin must be finite, got {show_value(margin)}")
         name = self.name
         return Polytope(self.normals, tuple(v - margin for v in self.offsets), name=name)
 
@@ -248,8 +250,13 @@ class Polytope:
 
     # -- formulas -------------------------------------------------------------------------
 
-    def face_predicates(self, channels: Sequence[int]) -> tuple[Predicate, ...]:
-        """One predicate ``l_i - g_i · s[channels] >= 0`` per face (robustness: distance)."""
+    def face_predicates(
+        self, channels: Sequence[int], *, context: SpecContext | None = None
+    ) -> tuple[Predicate, ...]:
+        """One predicate ``l_i - g_i · s[channels] >= 0`` per face (robustness: distance).
+
+        ``context``: the `SpecContext` the predicates carry (`stljax.parse` passes its own).
+        """
         channels = tuple(int(c) for c in channels)
         if len(channels) != self.dim:
             raise RegionError(
@@ -260,16 +267,20 @@ class Polytope:
             used = [(ch, -c) for ch, c in zip(channels, g, strict=True) if c != 0.0]
             chs, coeffs = zip(*used, strict=True)
             label = None if self.name is None else f"{self.name}[{i}]"
-            preds.append(Predicate(chs, coeffs, -off, name=label))
+            preds.append(Predicate(chs, coeffs, -off, name=label, context=context))
         return tuple(preds)
 
-    def inside(self, channels: Sequence[int]) -> Formula:
+    def inside(
+        self, channels: Sequence[int], *, context: SpecContext | None = None
+    ) -> Formula:
         """Formula ``s[channels] in P``: the conjunction of the face predicates."""
-        return conj(*self.face_predicates(channels))
+        return conj(*self.face_predicates(channels, context=context))
 
-    def outside(self, channels: Sequence[int]) -> Formula:
+    def outside(
+        self, channels: Sequence[int], *, context: SpecContext | None = None
+    ) -> Formula:
         """Formula ``s[channels] not in P``, i.e. ``!(s[channels] in P)``."""
-        return Not(self.inside(channels))
+        return Not(self.inside(channels, context=context))
 
 
 def inside(region: Polytope, channels: Sequence[int]) -> Formula:

@@ -347,8 +347,10 @@ def test_round_trip_through_named_signals(phi):
 def test_round_trip_of_the_paper_example():
     spec = "alw (not(X(1:2,t) in [xs, ys]) and ev_[15,20](X(1:2,t) in [xg, yg]))"
     phi = parse(spec, constants=CONSTANTS, dt=0.1)
-    assert parse(str(phi)) == phi
-    assert parse(to_string(phi, SIGNALS), signals=SIGNALS) == phi
+    assert str(phi).count("F[15,20]") == 1  # printed in the seconds it was written in
+    assert parse(str(phi), dt=0.1) == phi
+    assert parse(to_string(phi, SIGNALS), signals=SIGNALS, dt=0.1) == phi
+    assert parse(to_string(phi, dt=1)) == phi  # dt=1: steps
 
 
 def test_round_trip_keeps_awkward_floats_exact():
