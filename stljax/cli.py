@@ -2,8 +2,8 @@
 
 Exit codes: 0 success (``verify``: every trajectory satisfies the specification), 1 a result that
 is not a success (``verify``: some trajectory is violated, on the boundary or invalid), 2 bad
-usage or unreadable input (a one-line message on stderr, no traceback). How sub-commands are
-found: `stljax.subcommands`.
+usage or unreadable input (a one-line message on stderr, no traceback), 130 interrupted by
+Ctrl-C. How sub-commands are found: `stljax.subcommands`.
 """
 
 from __future__ import annotations
@@ -16,16 +16,38 @@ import stljax.commands
 from stljax.subcommands import build_command_parser
 from stljax.subcommands import run_command
 
+#: The distribution that installs both programs.
+DISTRIBUTION = "stlkit"
+
+
+def version_text(prog: str) -> str:
+    """``"PROG VERSION"`` from the installed distribution's metadata (``--version``)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version
+
+    try:
+        number = version(DISTRIBUTION)
+    except PackageNotFoundError:
+        number = f"unknown ({DISTRIBUTION} is not installed)"
+    return f"{prog} {number}"
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
-    return build_command_parser(
+    parser = build_command_parser(
         "stljax", "Signal Temporal Logic verification of trajectories.", stljax.commands)
+    parser.add_argument("--version", action="version", version=version_text("stljax"))
+    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code (0 success, 1 failed result, 2 bad usage or input)."""
-    return run_command(build_parser(), argv)
+    """Entry point; returns the exit code (0 success, 1 failed result, 2 bad usage or input,
+    130 interrupted)."""
+    try:
+        return run_command(build_parser(), argv)
+    except KeyboardInterrupt:
+        print("stljax: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

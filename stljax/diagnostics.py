@@ -36,7 +36,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from stljax.dtypes import float_dtype
+from stljax.dtypes import x64_for
 from stljax.errors import SignalError
+from stljax.evaluation import predicate_value
 from stljax.formula import Formula
 from stljax.formula import Implies
 from stljax.formula import Not
@@ -119,12 +122,15 @@ def critical(
     Args:
         formula: any formula.
         signal: ``(B, T, n)`` batch, ``T >= t + horizon(formula) + 1``, ``n`` at least the
-            channels the formula reads.
+            channels the formula reads. Computed in its dtype (float32 and float64 kept,
+            float16 becomes float32, integers and booleans float64) whatever JAX's x64
+            setting.
         t: evaluation time step.
         until: ``"inclusive"`` or ``"strict"``, as in `stljax.robustness.robustness`.
 
     Returns:
-        `Critical` with ``(B,)`` arrays.
+        `Critical` with ``(B,)`` arrays (NumPy arrays for a float64 computation, so that no
+        later JAX operation truncates them while x64 is off).
 
     Raises:
         SignalError: misshaped or too short signal, bad ``t``; ValueError: bad ``until``.
@@ -132,14 +138,29 @@ def critical(
     if until not in UNTIL_CONVENTIONS:
         raise ValueError(f"until must be one of {UNTIL_CONVENTIONS}, got {until!r}")
     plan, preds = build_plan(formula)
-    signal = jnp.asarray(signal)
+    if not hasattr(signal, "dtype"):
+        signal = np.asarray(signal)
+    try:
+        dtype = float_dtype(signal.dtype, "signal")
+    except TypeError as exc:
+        raise SignalError(str(exc)) from None
+    with x64_for(dtype):
+        found = _critical(formula, plan, preds, signal, dtype, t, until)
+    if dtype == np.float64:
+        return Critical(*(np.asarray(a) for a in found))
+    return found
+
+
+def _critical(formula, plan, preds, signal, dtype, t, until) -> Critical:
+    signal = jnp.asarray(signal, dtype)
     needed = max((p.n_channels for p in preds), default=0)
     if signal.ndim != 3 or signal.shape[2] < needed:
         raise SignalError(
             f"signal must have shape (B, T, n) with n >= {needed}, got shape {signal.shape}"
         )
     if isinstance(t, bool) or not isinstance(t, int) or t < 0:
-        raise SignalError(f"t must be an integer time step >= 0, got {t!r}")
+        shown = t.item() if isinstance(t, np.generic) else t  # no NumPy repr
+        raise SignalError(f"t must be an integer time step >= 0, got {shown!r}")
     if signal.shape[1] < t + plan.horizon + 1:
         raise SignalError(
             f"at t={t} the formula needs {t + plan.horizon + 1} samples (horizon "
@@ -149,7 +170,7 @@ def critical(
     rho, time, occurrence = _critical_jit(
         signal, weights, bounds, plan=plan, t=t, strict=until == "strict"
     )
-    mapping = jnp.asarray(np.append(occurrence_index(formula), -1))
+    mapping = jnp.asarray(np.append(occurrence_index(formula), -1).astype(np.int32))
     return Critical(rho, time, mapping[occurrence])  # -1 indexes the appended -1
 
 
@@ -293,11 +314,9 @@ class _Chain:
                 sample = self.signal[:, tau, :]
             else:
                 sample = jnp.take_along_axis(self.signal, tau[:, None, None], axis=1)[:, 0, :]
-            value = None
-            for c in node.channels:  # the kernel's arithmetic, in its order
-                term = sample[:, c] * self.weights[c, node.index]
-                value = term if value is None else value + term
-            return value - self.bounds[node.index]
+            return predicate_value([sample[:, c] for c in node.channels],  # the kernel's
+                                   [self.weights[c, node.index] for c in node.channels],
+                                   self.bounds[node.index])
         lo, trace = self.record[path]
         if isinstance(tau, int):
             return trace[:, tau - lo]

@@ -4,8 +4,10 @@
 run keeps the rows it finished. Row fields:
 
 ``trajectory`` (id in the input file, or index), ``index`` (position in the input), ``status``,
-``robustness``, ``critical_step``, ``critical_time`` (seconds; only with ``dt``),
-``critical_predicate`` (text), ``reason`` (why invalid).
+``robustness`` (the shortest decimal that reads back as the computed value in the computation's
+dtype: ``0.1``, not ``0.10000000149011612``, for float32), ``critical_step``,
+``critical_time`` (seconds; only with ``dt``), ``critical_predicate`` (text), ``reason`` (why
+invalid).
 
 * ``.csv``: a header, then one line per row; robustness ``nan`` where invalid.
 * ``.json``: ``{"spec": ..., "trajectories": [rows...], "summary": {...}}``; the rows are
@@ -61,7 +63,7 @@ def format_summary(
         ("violated", summary.violated),
         ("invalid", summary.invalid),
     ):
-        line = f"  {label:<12} {count:>10}  {100.0 * count / n:5.1f}%"
+        line = f"  {label:<12} {count:>10}  {_percent(count, n):>6}"
         if label == "invalid" and summary.invalid_reasons:
             line += "  (" + ", ".join(f"{k}: {v}" for k, v in summary.invalid_reasons.items()) + ")"
         lines.append(line)
@@ -93,6 +95,17 @@ def format_summary(
         lines.append(f"invalid trajectories{more}")
         lines.extend(f"  {result.label(int(i))}: {result.reason(int(i))}" for i in shown)
     return "\n".join(lines)
+
+
+def _percent(count: int, n: int) -> str:
+    """``count`` of ``n`` in percent, to 0.1; never 0.0% for a count above 0 nor 100.0%
+    for one below ``n`` (so the table cannot contradict its counts)."""
+    share = 100.0 * count / n
+    if 0 < count and share < 0.05:
+        return "<0.1%"
+    if count < n and share >= 99.95:
+        return ">99.9%"
+    return f"{share:.1f}%"
 
 
 def _label(result: VerificationResult, i: int, names: Sequence[str]) -> str:
@@ -148,6 +161,7 @@ class ResultWriter:
         self.fields = [f for f in _FIELDS if f != "critical_time" or dt is not None]
         self.handle = open(self.path, "w", newline="", encoding="utf-8")  # noqa: SIM115
         self.rows = 0
+        self.single = False  # the results are float32 (from the chunks written)
         if self.kind == ".csv":
             csv.writer(self.handle).writerow(self.fields)
         elif self.kind == ".json":
@@ -158,6 +172,7 @@ class ResultWriter:
     def write(self, part: ChunkResult) -> None:
         """Append the rows of one chunk (in the chunk's order) and flush."""
         buffer = io.StringIO()
+        self.single = part.dtype == np.float32
         rows = self._rows(part)
         if self.kind == ".csv":
             writer = csv.writer(buffer)
@@ -181,11 +196,13 @@ class ResultWriter:
         if self.kind == ".json":
             self.handle.write("\n]")
             if summary is not None:
-                self.handle.write(',\n"summary": ' + json.dumps(_summary_json(summary)))
+                text = json.dumps(_summary_json(summary, single=self.single))
+                self.handle.write(',\n"summary": ' + text)
             self.handle.write("\n}\n")
         self.handle.close()
 
     def _rows(self, part: ChunkResult) -> Iterator[dict]:
+        single = self.single
         for k, i in enumerate(part.indices.tolist()):
             status = Status(int(part.status[k]))
             step = int(part.critical_time[k])
@@ -194,7 +211,7 @@ class ResultWriter:
                 "trajectory": self.ids[i] if self.ids is not None else str(i),
                 "index": i,
                 "status": status.label,
-                "robustness": float(part.robustness[k]),
+                "robustness": _shortest(float(part.robustness[k]), single=single),
                 "critical_step": step if step >= 0 else None,
                 "critical_time": (
                     None if step < 0 or self.dt is None else round(step * self.dt, 9)
@@ -202,6 +219,17 @@ class ResultWriter:
                 "critical_predicate": self.labels[predicate] if predicate >= 0 else "",
                 "reason": part.reason(k, self.signals) if status == Status.INVALID else "",
             }
+
+
+def _shortest(value: float | None, *, single: bool) -> float | None:
+    """``value``, or for a float32 result the float of its shortest float32 decimal (which
+    ``repr`` then prints with at most 9 digits, and which reads back as the same float32);
+    a value that is no float32 (a median, the mean of two) is kept as it is."""
+    if not single or value is None or not math.isfinite(value):
+        return value
+    if float(np.float32(value)) != value:
+        return value
+    return float(str(np.float32(value)))
 
 
 def _csv_value(value) -> str:
@@ -218,7 +246,7 @@ def _json_value(value):
     return value
 
 
-def _summary_json(summary: Summary) -> dict:
+def _summary_json(summary: Summary, *, single: bool = False) -> dict:
     return {
         "n": summary.n,
         "satisfied": summary.satisfied,
@@ -226,8 +254,8 @@ def _summary_json(summary: Summary) -> dict:
         "violated": summary.violated,
         "invalid": summary.invalid,
         "invalid_reasons": summary.invalid_reasons,
-        "robustness_min": _json_value(summary.minimum),
-        "robustness_median": _json_value(summary.median),
-        "robustness_max": _json_value(summary.maximum),
+        "robustness_min": _json_value(_shortest(summary.minimum, single=single)),
+        "robustness_median": _json_value(_shortest(summary.median, single=single)),
+        "robustness_max": _json_value(_shortest(summary.maximum, single=single)),
         "worst": list(summary.worst),
     }

@@ -17,6 +17,8 @@ import numpy as np
 from stljax.diagnostics import predicate_label
 from stljax.formula import Formula
 from stljax.formula import Predicate
+from stljax.formula import n_channels as formula_channels
+from stljax.horizon import horizon
 
 __all__ = ["ChunkResult", "Invalid", "Requirements", "Status", "Summary", "VerificationResult"]
 
@@ -89,6 +91,22 @@ class Requirements:
     channels: int
     exact: bool
 
+    @classmethod
+    def of(cls, formula: Formula, *, t: int = 0, n_channels: int | None = None) -> Requirements:
+        """What ``formula`` at step ``t`` needs; ``n_channels``: the exact channel count
+        (default: at least the channels the formula reads)."""
+        return cls(
+            t=t,
+            length=t + horizon(formula) + 1,
+            channels=formula_channels(formula) if n_channels is None else n_channels,
+            exact=n_channels is not None,
+        )
+
+    def channels_ok(self, channels: np.ndarray) -> np.ndarray:
+        """``(N,)`` bool: which channel counts are acceptable."""
+        channels = np.asarray(channels)
+        return channels == self.channels if self.exact else channels >= self.channels
+
     def describe(
         self, code: Invalid, *, length: int, channels: int, step: int, channel: int,
         signals: Sequence[str] | None = None,
@@ -112,6 +130,9 @@ class Requirements:
         return code.label
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 @dataclass(frozen=True, eq=False)
 class ChunkResult:
     """Results for a subset of the trajectories, as `stljax.verify.iter_verify` yields them.
@@ -127,6 +148,7 @@ class ChunkResult:
         invalid_channel: ``(k,)`` int64 first NaN/inf sample's channel (-1: none).
         lengths: ``(k,)`` int64 samples; channels: ``(k,)`` int64 channel counts.
         requirements: what the trajectories needed (to word the reasons).
+        dtype: the dtype the robustness was computed in (its values are exact in it).
     """
 
     indices: np.ndarray
@@ -140,6 +162,7 @@ class ChunkResult:
     lengths: np.ndarray
     channels: np.ndarray
     requirements: Requirements
+    dtype: np.dtype = _FLOAT64
 
     def __len__(self) -> int:
         return int(self.indices.shape[0])
@@ -155,7 +178,7 @@ class ChunkResult:
     @classmethod
     def rejected(
         cls, indices: np.ndarray, reason: Invalid, *, lengths: np.ndarray, channels: np.ndarray,
-        requirements: Requirements,
+        requirements: Requirements, dtype: np.dtype = _FLOAT64,
     ) -> ChunkResult:
         """Trajectories invalid for ``reason`` before any evaluation."""
         k = len(indices)
@@ -171,6 +194,7 @@ class ChunkResult:
             lengths=np.asarray(lengths, dtype=np.int64),
             channels=np.asarray(channels, dtype=np.int64),
             requirements=requirements,
+            dtype=np.dtype(dtype),
         )
 
 
@@ -225,6 +249,8 @@ class VerificationResult:
         ids: per-trajectory labels from the input file, or None (labels are the indices).
         signals: channel names used to print predicates, or None.
         devices: number of devices the batch was sharded across.
+        dtype: the dtype the robustness was computed in (float32 or float64; `robustness`
+            holds its values as float64).
     """
 
     formula: Formula
@@ -242,6 +268,7 @@ class VerificationResult:
     ids: tuple[str, ...] | None = None
     signals: tuple[str, ...] | None = None
     devices: int = 1
+    dtype: np.dtype = _FLOAT64
 
     def __post_init__(self) -> None:
         for name in (

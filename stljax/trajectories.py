@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stljax.dtypes import float_dtype
 from stljax.errors import TrajectoryFileError
 
 __all__ = [
@@ -36,7 +37,6 @@ __all__ = [
     "TrajectoryFileError",
     "TrajectorySource",
     "aligned_empty",
-    "float_dtype",
 ]
 
 
@@ -262,19 +262,6 @@ class ListSource(TrajectorySource):
 
     def read(self, indices: np.ndarray, steps: int) -> Block:
         return Block.gather([self.arrays[int(i)] for i in indices], steps, self.dtype)
-
-
-def float_dtype(dtype: np.dtype, what: str) -> np.dtype:
-    """The dtype trajectories of ``dtype`` are verified in: float32/float64 are kept, smaller
-    floats become float32, integers and booleans float64; anything else is a TypeError."""
-    dtype = np.dtype(dtype)
-    if dtype in (np.float32, np.float64):
-        return dtype
-    if dtype.kind == "f" and dtype.itemsize < 4:
-        return np.dtype(np.float32)
-    if dtype.kind in "biuf":
-        return np.dtype(np.float64)
-    raise TypeError(f"{what} must hold real numbers, got dtype {dtype}")
 
 
 def _trajectory_array(item: object) -> tuple[np.ndarray | None, str | None]:

@@ -36,6 +36,10 @@ How it runs:
   host, so an overflowing sum of finite samples is no false alarm). A trajectory with a NaN or
   infinite sample anywhere is invalid (`stljax.robustness.robustness` gives NaN for a NaN
   anywhere, too).
+* The computation dtype is the trajectories' (float32 and float64 are kept, smaller floats
+  become float32, integers and booleans float64) or ``dtype=``. float64 is computed in float64
+  whatever JAX's x64 setting: the JAX work runs inside a local ``jax.enable_x64(True)`` (in
+  the reader thread too), which leaves the rest of the program's configuration alone.
 * When JAX sees several devices, each chunk is sharded along the batch over a 1-D mesh of all of
   them (`jax.sharding.NamedSharding`); results are identical to a single-device run.
 """
@@ -58,9 +62,11 @@ import numpy as np
 from stljax.diagnostics import critical_at
 from stljax.diagnostics import critical_predicates
 from stljax.diagnostics import occurrence_index
+from stljax.dtypes import computation_dtype
+from stljax.dtypes import x64_for
 from stljax.formula import Formula
 from stljax.formula import n_channels as formula_channels
-from stljax.horizon import horizon
+from stljax.formula import spec_context
 from stljax.horizon import is_bounded
 from stljax.results import ChunkResult
 from stljax.results import Invalid
@@ -98,6 +104,7 @@ def verify(
     n_channels: int | None = None,
     signals: Sequence[str] | None = None,
     until: str = "inclusive",
+    dtype: str | np.dtype | type | None = None,
     diagnostics: bool = True,
     devices: Sequence[jax.Device] | None = None,
     on_chunk: Callable[[ChunkResult], None] | None = None,
@@ -114,10 +121,15 @@ def verify(
         t: evaluation time step (>= 0).
         chunk: trajectories per device batch; default: about `DEFAULT_CHUNK_BYTES` of signal
             (CPU). Host memory stays within a few chunks whatever the input size.
-        n_channels: the exact channel count a trajectory must have; default: at least the
-            largest channel the formula reads, plus one.
+        n_channels: the exact channel count a trajectory must have; default: the declared
+            signals' count for a formula parsed with ``signals`` (as `stljax.robustness`),
+            else at least the largest channel the formula reads, plus one.
         signals: channel names, used to print predicates in diagnostics.
         until: until convention, as in `stljax.robustness.robustness`.
+        dtype: ``"float32"`` or ``"float64"``, the dtype the robustness is computed in;
+            default: the trajectories' (float32 and float64 kept, float16 becomes float32,
+            integers and booleans float64). ``"float32"`` on float64 data trades precision for
+            speed (values beyond float32's range then become infinite samples: invalid).
         diagnostics: compute the critical time and predicate (in the same pass as the
             robustness; a little more work per chunk); without them both are -1.
         devices: devices to shard the batch across; default: all of `jax.devices()`.
@@ -127,28 +139,29 @@ def verify(
         progress: called as ``progress(done, total)`` after each chunk.
 
     Returns:
-        A `stljax.results.VerificationResult`, in the order of the input.
+        A `stljax.results.VerificationResult`, in the order of the input; its robustness is
+        float64 NumPy, holding values computed in its ``dtype``.
 
     Raises:
-        ValueError: bad ``t``, ``chunk`` or ``n_channels``, or an array that is not
+        ValueError: bad ``t``, ``chunk``, ``n_channels`` or ``dtype``, or an array that is not
             ``(N, T, n)``; `stljax.trajectories.TrajectoryFileError` for an unreadable file.
     """
     source = as_source(trajectories)
     try:
         return _verify(formula, source, t=t, chunk=chunk, n_channels=n_channels,
-                       signals=signals, until=until, diagnostics=diagnostics, devices=devices,
-                       on_chunk=on_chunk, progress=progress)
+                       signals=signals, until=until, dtype=dtype, diagnostics=diagnostics,
+                       devices=devices, on_chunk=on_chunk, progress=progress)
     finally:
         if isinstance(trajectories, str | os.PathLike):
             source.close()  # opened here
 
 
 def _verify(
-    formula, source, *, t, chunk, n_channels, signals, until, diagnostics, devices, on_chunk,
-    progress,
+    formula, source, *, t, chunk, n_channels, signals, until, dtype, diagnostics, devices,
+    on_chunk, progress,
 ) -> VerificationResult:
     plan = _Plan.build(formula, source, t=t, chunk=chunk, n_channels=n_channels, until=until,
-                       devices=devices)
+                       dtype=dtype, devices=devices)
     n = len(source)
     arrays = {
         "robustness": np.full(n, np.nan),
@@ -177,6 +190,7 @@ def _verify(
         ids=source.ids,
         signals=None if signals is None else tuple(signals),
         devices=plan.placement.count,
+        dtype=plan.dtype,
         **arrays,
     )
 
@@ -205,10 +219,12 @@ class _Plan:
     bounds: np.ndarray  # (P,)
     occurrences: np.ndarray  # (P + 1,) plan occurrence -> critical predicate index; [-1] = -1
     strict: bool
+    dtype: np.dtype  # the computation's
 
     @classmethod
     def build(
-        cls, formula, source: TrajectorySource, *, t, chunk, n_channels, until, devices
+        cls, formula, source: TrajectorySource, *, t, chunk, n_channels, until, devices,
+        dtype=None,
     ) -> _Plan:
         if not isinstance(formula, Formula):
             raise TypeError(f"formula must be a Formula, got {type(formula).__name__}")
@@ -217,27 +233,28 @@ class _Plan:
             chunk = _check_count(chunk, "chunk", minimum=1)
         if until not in UNTIL_CONVENTIONS:
             raise ValueError(f"until must be one of {UNTIL_CONVENTIONS}, got {until!r}")
+        dtype = computation_dtype(dtype, source.dtype, "the trajectories")
         needed = formula_channels(formula)
+        context = spec_context(formula)
+        declared = None if context is None else context.n_declared
+        if n_channels is None:
+            n_channels = declared  # one channel rule with the kernels (`check_channels`)
+        elif declared is not None and n_channels != declared:
+            raise ValueError(
+                f"n_channels={n_channels} but the formula was parsed with {declared} declared "
+                f"signals ({context.names()})"
+            )
         if n_channels is not None:
             n_channels = _check_count(n_channels, "n_channels", minimum=1)
             if n_channels < needed:
                 raise ValueError(
                     f"n_channels={n_channels} but the formula reads channel {needed - 1}"
                 )
-        requirements = Requirements(
-            t=t,
-            length=t + horizon(formula) + 1,
-            channels=needed if n_channels is None else n_channels,
-            exact=n_channels is not None,
-        )
+        requirements = Requirements.of(formula, t=t, n_channels=n_channels)
         lengths, widths = source.lengths, source.channels
         problem = np.zeros(len(source), dtype=bool)
         problem[np.fromiter(source.problems, dtype=np.int64)] = True
-        if requirements.exact:
-            wrong = widths != requirements.channels
-        else:
-            wrong = widths < requirements.channels
-        wrong &= ~problem
+        wrong = ~requirements.channels_ok(widths) & ~problem
         short = (lengths < requirements.length) & ~problem & ~wrong
         good = ~(problem | wrong | short)
         rejected = tuple(
@@ -255,7 +272,7 @@ class _Plan:
         groups = []
         indices = np.flatnonzero(good)
         if indices.size:
-            itemsize = source.dtype.itemsize
+            itemsize = dtype.itemsize
             budget = DEFAULT_CHUNK_BYTES * (1 if placement.platform == "cpu" else 4)
             codes = steps[indices] * (int(widths.max()) + 1) + widths[indices]
             if (codes == codes[0]).all():  # one shape (any (N, T, n) array): no sort
@@ -271,13 +288,13 @@ class _Plan:
                 size = chunk or max(1, budget // (length * width * itemsize))
                 groups.append(_Group(length, width, members, placement.round_up(size)))
         structure, preds = build_plan(formula)
-        weights, coefficient_bounds = _predicate_arrays(preds, needed, source.dtype)
+        weights, coefficient_bounds = _predicate_arrays(preds, needed, dtype)
         return cls(
             formula=formula, requirements=requirements, rejected=rejected, groups=tuple(groups),
             placement=placement, structure=structure, weights=weights,
             bounds=coefficient_bounds,
             occurrences=np.append(occurrence_index(formula), -1).astype(np.int32),
-            strict=until == "strict",
+            strict=until == "strict", dtype=dtype,
         )
 
     def run(self, source, *, diagnostics, progress) -> Iterator[ChunkResult]:
@@ -288,30 +305,40 @@ class _Plan:
             yield ChunkResult.rejected(
                 indices, reason, lengths=source.lengths[indices],
                 channels=source.channels[indices], requirements=self.requirements,
+                dtype=self.dtype,
             )
         if progress is not None:
             progress(done, total)
         if not self.groups:
             return
-        weights, bounds = self.placement.replicate(self.weights, self.bounds)
+        with x64_for(self.dtype):
+            weights, bounds = self.placement.replicate(self.weights, self.bounds)
         jobs = [
             (group.members[lo : lo + group.chunk], group)
             for group in self.groups
             for lo in range(0, len(group.members), group.chunk)
         ]
         placement = self.placement
+        dtype = self.dtype
 
-        def transfer(job, block: Block) -> jax.Array:  # runs in the reader thread
+        def transfer(job, block: Block) -> tuple[Block, jax.Array]:  # in the reader thread
             indices, group = job
             rows = placement.bucket(len(indices), group.chunk, len(group.members))
-            return placement.put(_pad_rows(block.data, rows))
+            if block.data.dtype != dtype:  # dtype= asked for another precision
+                converted = aligned_empty(block.data.shape, dtype)
+                with np.errstate(over="ignore"):  # beyond float32's range: inf (invalid)
+                    np.copyto(converted, block.data, casting="unsafe")
+                block = Block(converted, block.tail_bad, block.tail_nan)
+            with x64_for(dtype):
+                return block, placement.put(_pad_rows(block.data, rows))
 
         pending = None
         for (indices, group), block, signal in _prefetch(jobs, source, transfer):
-            outputs = _chunk_kernel(  # dispatched asynchronously
-                signal, weights, bounds, plan=self.structure, t=self.requirements.t,
-                strict=self.strict, diagnostics=diagnostics,
-            )
+            with x64_for(dtype):
+                outputs = _chunk_kernel(  # dispatched asynchronously
+                    signal, weights, bounds, plan=self.structure, t=self.requirements.t,
+                    strict=self.strict, diagnostics=diagnostics,
+                )
             del signal
             if pending is not None:
                 part = self.finish(source, *pending)
@@ -333,7 +360,7 @@ class _Plan:
         """Host-side statuses and reasons of one computed chunk (blocks on its outputs)."""
         k = len(indices)
         rho, time, occurrence, maybe_finite = (_fetch(o)[:k] for o in outputs)
-        rho = rho.astype(np.float64)
+        rho = rho.astype(np.float64) + 0.0  # + 0.0: -0.0 (a negated 0) is printed as 0
         # The first bad sample (rare): among those the device got, else among the later ones.
         first_bad = block.tail_bad.copy()
         bad_is_nan = block.tail_nan.copy()
@@ -368,12 +395,14 @@ class _Plan:
             lengths=source.lengths[indices],
             channels=source.channels[indices],
             requirements=self.requirements,
+            dtype=self.dtype,
         )
 
 
 def _check_count(value: object, name: str, *, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+        shown = value.item() if isinstance(value, np.generic) else value  # no NumPy repr
+        raise ValueError(f"{name} must be an integer, got {shown!r}")
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value}")
     return int(value)
@@ -406,10 +435,11 @@ _DONE = object()
 
 
 def _prefetch(
-    jobs: list, source: TrajectorySource, transfer: Callable[[tuple, Block], jax.Array]
+    jobs: list, source: TrajectorySource,
+    transfer: Callable[[tuple, Block], tuple[Block, jax.Array]],
 ) -> Iterator[tuple[tuple, Block, jax.Array]]:
-    """Yield ``(job, block, device array)`` in order; a thread reads and transfers up to
-    `_PREFETCH` chunks ahead of the consumer."""
+    """Yield ``(job, block, device array)`` in order; a thread reads and transfers (which may
+    convert the block) up to `_PREFETCH` chunks ahead of the consumer."""
     slots: queue.Queue = queue.Queue(maxsize=_PREFETCH)
     stop = threading.Event()
 
@@ -428,7 +458,7 @@ def _prefetch(
                 if stop.is_set():
                     return
                 block = source.read(job[0], job[1].steps)
-                if not offer((job, block, transfer(job, block))):
+                if not offer((job, *transfer(job, block))):
                     return
         except BaseException as exc:  # noqa: BLE001 - re-raised in the consumer
             offer(exc)

@@ -119,7 +119,7 @@ def test_out_files(files, capsys, suffix):
 
 
 def test_out_csv_trajectory_ids_from_a_csv_input(files, capsys):
-    lines = ["run,time,x,y"]
+    lines = ["trajectory,time,x,y"]
     for name, (x, y) in (("alpha", (0.6, 0.6)), ("beta", (0.0, 0.0))):
         lines += [f"{name},{k / 10},{x},{y}" for k in range(6)]
     (files / "runs.csv").write_text("\n".join(lines) + "\n")

@@ -126,7 +126,7 @@ def test_csv_column_selection_and_interleaved_rows(tmp_path):
         "run,time,x,y,speed\n"
         "a,0,1,2,3\nb,0,10,20,30\na,1,4,5,6\nb,1,40,50,60\n"
     )
-    opened = read_csv(path, signals=["speed", "x"])
+    opened = read_csv(path, signals=["speed", "x"], id_column="run")
     assert opened.signals == ("speed", "x")
     block = opened.source.read(np.array([0, 1]), 2)
     np.testing.assert_array_equal(block.data, [[[3, 1], [6, 4]], [[30, 10], [60, 40]]])
@@ -145,7 +145,7 @@ def test_csv_missing_value_makes_the_trajectory_invalid(tmp_path):
     ("text", "kwargs", "row", "column", "message"),
     [
         ("", {}, None, None, "the file is empty"),
-        ("id,t\n", {}, 1, None, "at least 3 columns"),
+        ("id,t\n", {}, 1, None, "no channel column"),
         ("1,2,3\n4,5,6\n", {}, 1, None, "must be a header"),
         ("id,t,x,x\n", {}, 1, None, r"named more than once: \['x'\]"),
         ("id,t,x\n", {}, 2, None, "no data rows"),

@@ -12,7 +12,6 @@ _SCRIPT = textwrap.dedent(
     """
     import json
     import jax
-    jax.config.update("jax_enable_x64", True)
     import numpy as np
     from stljax.formula import Predicate, always, eventually, until
     from stljax.trajectories import ArraySource

@@ -85,7 +85,8 @@ def _assert_same(formula, signals, t=0, until="inclusive", *, kernel=True):
 
 def _signals(shape, seed, *, ties):
     signals = np.random.default_rng(seed).normal(size=shape)
-    return np.round(signals) if ties else signals  # few distinct values: many ties
+    signals = np.round(signals) if ties else signals  # few distinct values: many ties
+    return signals.astype(np.float32)  # the dtype JAX traces in by default (x64 off)
 
 
 # Window lengths: short (one level), a divisor near sqrt (no tail), a prime (a tail).
