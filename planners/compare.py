@@ -6,14 +6,23 @@
 2. the MILP cold (`planners.milp.build_model` + `planners.warmstart.solve_timed`);
 3. the MILP warm-started from the gradient plan (`planners.warmstart.warm_start_solution`).
 
-and reports side by side the exact robustness of each plan, its objective and input cost,
-times (gradient compile and run; MILP time to the first incumbent and to the end, cold and
-warm), and the distance between the two trajectories. It also checks what must hold: when
-the gradient plan is a feasible point of the MILP (its warm start is feasible) and the MILP
-reports optimality, the MILP's objective is at least the gradient plan's (``max rho - lambda
-sum|u|``; for min-input, the MILP's input cost is at most the gradient plan's). A violation
-is a bug of one of the planners or of the kernels, listed in `Comparison.problems`, which the
-``planners compare`` command prints loudly and turns into exit code 1.
+and reports side by side the exact robustness of each plan, whether it meets the
+specification (`planners.plan.meets_requirement`), its objective and input cost, times
+(gradient compile and run; MILP time to the first incumbent and to the end, cold and warm),
+and the distance between the two trajectories. It also checks what must hold:
+
+* any MILP plan of max-rho: the solver's rho is a lower bound of the exact robustness of its
+  trajectory (the encoding is sound); for a proven optimum they agree (the optimum raises
+  rho to the trajectory's value). A plan stopped at the time limit may keep its rho below
+  the trajectory's: that is a bound, not a disagreement;
+* when the gradient plan is a feasible point of the MILP (its warm start is feasible) and the
+  MILP reports optimality, the MILP's objective is at least the gradient plan's (``max rho -
+  lambda sum|u|``; for min-input, the MILP's input cost is at most the gradient plan's);
+* two proven optima (cold and warm) agree.
+
+A violation is a bug of one of the planners or of the kernels, listed in
+`Comparison.problems`, which the ``planners compare`` command prints loudly and turns into
+exit code 1; nothing else changes the exit code.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from planners.milp import build_model
 from planners.milp import plan_from_solution
 from planners.plan import Plan
 from planners.plan import PlanStatus
+from planners.progress import phase
 from planners.scenario import Scenario
 from planners.warmstart import TimedSolve
 from planners.warmstart import WarmStart
@@ -135,13 +145,16 @@ def compare_planners(
     sc = scenario.with_options(objective=objective, input_weight=input_weight,
                                time_limit=time_limit, threads=threads)
     opts = sc.options
+    phase(f"{sc.name}: gradient planner")
     gradient = plan_gradient(sc, options=gradient_options)
     gaps = {"mip_rel_gap": opts.mip_rel_gap if opts.mip_rel_gap is not None else
             (1e-6 if opts.objective == "max-rho" else 1e-4),
             "mip_abs_gap": 1e-7 if opts.objective == "max-rho" else 1e-6}
+    phase(f"{sc.name}: MILP cold")
     cold_model = build_model(sc)
     cold = solve_timed(cold_model, time_limit=opts.time_limit, threads=opts.threads, **gaps)
     milp = _plan(cold_model, sc, cold)
+    phase(f"{sc.name}: MILP warm-started from the gradient plan")
     warm_model = build_model(sc)
     warm_start = warm_start_solution(warm_model, gradient)
     warm = milp_warm = None
@@ -176,11 +189,18 @@ def _checks(sc: Scenario, gradient: Plan, milp: Plan | None, milp_warm: Plan | N
     problems = []
     name = sc.name
     kind, weight = sc.options.objective, sc.options.input_weight
-    if milp is not None and kind == "max-rho" and abs(milp.exact_rho - milp.solver_rho) > (
-            1e-5 * (1 + abs(milp.exact_rho))):
-        problems.append(f"{name}: MILP solver rho {milp.solver_rho:.6g} != exact rho of its "
-                        f"trajectory {milp.exact_rho:.6g}")
     optimal = milp is not None and milp.status is PlanStatus.OPTIMAL
+    for label, plan in (("MILP", milp), ("warm-started MILP", milp_warm)):
+        if plan is None or kind != "max-rho":
+            continue
+        tol = 1e-5 * (1 + abs(plan.exact_rho))
+        if plan.solver_rho > plan.exact_rho + tol:  # unsound, whatever the status
+            problems.append(f"{name}: {label} solver rho {plan.solver_rho:.6g} is above the "
+                            f"exact rho of its trajectory {plan.exact_rho:.6g}")
+        elif plan.status is PlanStatus.OPTIMAL and plan.solver_rho < plan.exact_rho - tol:
+            problems.append(f"{name}: {label} proven optimal with solver rho "
+                            f"{plan.solver_rho:.6g} below the exact rho of its trajectory "
+                            f"{plan.exact_rho:.6g}")
     if optimal and warm_start.feasible:  # the gradient plan is a feasible point of the model
         best, grad = plan_value(milp, kind, weight), plan_value(gradient, kind, weight)
         tol = DOMINANCE_TOL * (1.0 + abs(best))
@@ -237,6 +257,22 @@ def compare_table(results: list[Comparison]) -> str:
     return "\n".join(lines + notes)
 
 
+def status_word(plan: Plan) -> str:
+    """A plan's status for the tables: ``optimal`` only for a proof, else what was found."""
+    if plan.status is PlanStatus.OPTIMAL:
+        return "optimal"
+    if plan.planner == "gradient":  # never a proof; FEASIBLE only means within the bounds
+        return "best found" if plan.status is PlanStatus.FEASIBLE else "best found, off bounds"
+    if plan.status is PlanStatus.TIME_LIMIT:
+        return "time limit: best found"
+    return f"{plan.status}: best found"
+
+
+def met_word(plan: Plan) -> str:
+    """``yes`` / ``NO``: whether the plan meets the spec (`planners.plan.meets_requirement`)."""
+    return "yes" if plan.meets else "NO"
+
+
 def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
@@ -251,12 +287,14 @@ def comparison_summary(c: Comparison) -> str:
     def col(plan: Plan | None, fmt) -> str:
         return "-" if plan is None else fmt(plan)
 
+    milps = [p for p in (m, mw) if p is not None]
+    proven = bool(milps) and all(p.status is PlanStatus.OPTIMAL for p in milps)
     rows = [
         ("", "gradient", "MILP cold", "MILP warm"),
-        ("status", str(g.status), col(m, lambda p: str(p.status)),
-         col(mw, lambda p: str(p.status))),
+        ("status", status_word(g), col(m, status_word), col(mw, status_word)),
         ("exact rho", f"{g.exact_rho:.6g}", col(m, lambda p: f"{p.exact_rho:.6g}"),
          col(mw, lambda p: f"{p.exact_rho:.6g}")),
+        ("spec met", met_word(g), col(m, met_word), col(mw, met_word)),
         ("objective", f"{value(g):.6g}", col(m, lambda p: f"{value(p):.6g}"),
          col(mw, lambda p: f"{value(p):.6g}")),
         ("sum |u|", f"{g.input_l1:.6g}", col(m, lambda p: f"{p.input_l1:.6g}"),
@@ -267,7 +305,8 @@ def comparison_summary(c: Comparison) -> str:
          f"{c.warm.total_time:.3f} (+{c.warm_start.build_time:.3f} warm start)"),
         ("1st incumbent s", "-", _fmt(c.cold.first_incumbent_time),
          _fmt(c.warm.first_incumbent_time if c.warm else None)),
-        ("optimum found s", "-", _fmt(c.cold.best_incumbent_time),
+        ("optimum found s" if proven else "best plan found s", "-",
+         _fmt(c.cold.best_incumbent_time),
          _fmt(c.warm.best_incumbent_time if c.warm else None)),
         ("B&B nodes", "-", str(c.cold.node_count),
          "-" if c.warm is None else str(c.warm.node_count)),

@@ -137,16 +137,19 @@ def root_conjuncts(formula: Formula) -> tuple[Formula, ...]:
 
 
 def witness_from_plan(formula: Formula, signal: np.ndarray, horizon: int, *, best_rho: float,
-                      rho_min: float, eval_time: int = 0) -> InfeasibleWitness:
+                      rho_min: float, eval_time: int = 0,
+                      proven: bool = True) -> InfeasibleWitness:
     """The root-level conjunct of ``formula`` with the lowest robustness on ``signal``.
 
     Args:
         formula: the specification (as given by the user).
         signal: ``(T+1, p)`` the robustness-maximising plan's signal.
         horizon: T.
-        best_rho: the best achievable robustness (the max-rho optimum).
+        best_rho: the best achievable robustness (the max-rho optimum), or the best found.
         rho_min: what was asked for.
         eval_time: the evaluation time of the specification.
+        proven: whether ``best_rho`` is a proven optimum (False: the max-rho search stopped
+            at its time limit).
     """
     import jax
 
@@ -168,4 +171,4 @@ def witness_from_plan(formula: Formula, signal: np.ndarray, horizon: int, *, bes
                 t_star = lo + int(np.argmin(trace[lo:hi + 1]))
                 window = (t_star, t_star)
     return InfeasibleWitness(subformula=part, window=window, best_rho=best_rho,
-                             rho_min=rho_min)
+                             rho_min=rho_min, best_rho_proven=proven)

@@ -29,14 +29,18 @@ class InfeasibleWitness:
             top-level conjunct of the negation normal form, or a region-membership formula).
         window: ``(first, last)`` steps over which it is evaluated, or ``None``.
         best_rho: the best robustness achievable for the whole specification (metres for
-            region predicates), ``-inf`` when nothing can satisfy it.
+            region predicates), ``-inf`` when nothing can satisfy it; when not
+            ``best_rho_proven``, only the best found (a search stopped at its time limit: the
+            best achievable may be higher).
         rho_min: the robustness that was asked for.
+        best_rho_proven: whether ``best_rho`` is proven the best achievable.
     """
 
     subformula: Formula
     window: tuple[int, int] | None
     best_rho: float
     rho_min: float
+    best_rho_proven: bool = True
 
 
 class InfeasibleSpecError(ValueError):

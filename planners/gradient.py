@@ -8,7 +8,7 @@ over the whole horizon, open loop:
     s.t. x_{t+1} = A x_t + B u_t (or the unicycle), y_t = C x_t + D u_t, u_t in the input box
 
 where ``rho_beta`` is the smooth robustness of `stljax.smooth` (sound variant by default: a
-certified lower bound of the exact one), the input box is kept by the reparametrisation
+lower bound of the exact one, up to rounding), the input box is kept by the reparametrisation
 ``u = lo + (hi - lo)(tanh(theta) + 1)/2`` and the state bounds by the smooth penalty. For the
 max-rho objective ``cap = +inf`` and ``lambda`` is the scenario's input weight; for min-input
 ``cap = rho_min + cap_margin`` (robustness above it is not rewarded, so the input cost takes
@@ -29,8 +29,10 @@ the proposal that is best by the **exact** robustness (`stljax.robustness`, floa
 max-rho the largest ``rho - lambda ||u||_1`` within the state bounds, for min-input the least
 ``||u||_1`` among those with ``rho >= rho_min`` (else the largest rho). The returned `Plan`
 carries the exact robustness, the smooth one (``solver_rho``: the loss's variant at the final
-temperature ``beta_end``; ``info["sound_rho"]``, a certified lower bound), iterations, and
-compile time (``build_time``) apart from run time (``solve_time``, every round).
+temperature ``beta_end``; ``info["sound_rho"]``, the sound variant), ``info["certified"]``
+(within the bounds with exact rho > 0 and >= rho_min: `certified`; never the smooth value's
+word), iterations, and compile time (``build_time``) apart from run time (``solve_time``,
+every round).
 
 The unicycle (``GradientOptions(model="unicycle")``) is planned directly, which the MILP
 cannot: states ``[x, y, theta]``, inputs ``[v, omega]`` within ``±speed_limit``,
@@ -45,7 +47,10 @@ True
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import time
+from dataclasses import replace
 
 import jax
 import jax.numpy as jnp
@@ -104,6 +109,18 @@ def _hop_data(problem: Problem, pool: CandidatePool, order: np.ndarray, options:
 # The planner
 
 
+def _in_options_dtype(planner):
+    """Run ``planner`` under a local ``jax.enable_x64(True)`` for ``options.dtype ==
+    "float64"``: JAX's default configuration (x64 off) would truncate it to float32."""
+    @functools.wraps(planner)
+    def run(*args, options: GradientOptions | None = None, **kwargs) -> Plan:
+        x64 = options is not None and options.dtype == "float64"
+        with jax.enable_x64(True) if x64 else contextlib.nullcontext():
+            return planner(*args, options=options, **kwargs)
+    return run
+
+
+@_in_options_dtype
 def plan_gradient(
     scenario: Scenario,
     *,
@@ -142,29 +159,41 @@ def plan_gradient(
     runner, fresh = compiled_runner(cfg, problem.data)
     compile_time = runner.compile_time if fresh else 0.0
     tol = float(options.violation_tol)
-    target = problem.rho_min if problem.objective == "min-input" else 0.0
     loop_time = rate_time = 0.0
     pool, order, chunks, stopped, hops = None, np.zeros(0, int), 0, False, 0
     data = problem.data
+
+    def certified_top() -> bool:
+        top = order[0]
+        return bool(pool.viol[top] <= tol and certified(pool.exact[top], problem.rho_min))
+
     for round_ in range(1 + options.hops):
         if round_ > 0:
-            top = order[0]
-            met = pool.exact[top] >= target if problem.rho_min is not None else (
-                pool.exact[top] > target)
-            if cfg.stop_when_certified and met and pool.viol[top] <= tol:
+            if cfg.stop_when_certified and certified_top():
                 break
             data = _hop_data(problem, pool, order, options, round_)
             hops += 1
-        start = time.perf_counter()
-        result = jax.block_until_ready(runner.run(data))
-        loop_time += time.perf_counter() - start
-        start = time.perf_counter()
-        rated = rate_candidates(problem, result)
-        pool = rated if pool is None else merge_pools(pool, rated)
-        order = ranking(pool.exact, pool.l1, pool.viol, problem, tol)
-        rate_time += time.perf_counter() - start
-        chunks += int(result.chunks_run)
-        stopped = stopped or int(result.chunks_run) < cfg.chunks
+        runs = [runner]
+        while runs:
+            start = time.perf_counter()
+            result = jax.block_until_ready(runs.pop().run(data))
+            loop_time += time.perf_counter() - start
+            start = time.perf_counter()
+            rated = rate_candidates(problem, result)
+            pool = rated if pool is None else merge_pools(pool, rated)
+            order = ranking(pool.exact, pool.l1, pool.viol, problem, tol)
+            rate_time += time.perf_counter() - start
+            chunks += int(result.chunks_run)
+            early = int(result.chunks_run) < cfg.chunks
+            if early and not certified_top():
+                # stopped on the sound smooth rho alone, which the exact kernels do not
+                # confirm: run the round's whole schedule
+                full, fresh_full = compiled_runner(replace(cfg, stop_when_certified=False),
+                                                   problem.data)
+                compile_time += full.compile_time if fresh_full else 0.0
+                runs.append(full)
+            else:
+                stopped = stopped or early
         beta_final = float(result.beta_final)
         if round_ == 0:
             first_rho = float(pool.exact[order[0]])
@@ -184,6 +213,7 @@ def plan_gradient(
         objective_value = exact_rho - problem.input_weight * float(l1[best])
         solver_rho = float(smooth[best])
     status = PlanStatus.FEASIBLE if ok else PlanStatus.ITERATION_LIMIT
+    is_certified = in_bounds and certified(exact_rho, problem.rho_min)
     R = cfg.restarts
     per_restart = np.full(R, -np.inf)
     np.maximum.at(per_restart, pool.slot, np.where(viol <= tol, exact, -np.inf))
@@ -214,7 +244,8 @@ def plan_gradient(
         "chosen": ("final" if best % (2 * R) < R else "checkpoint", int(pool.slot[best]),
                    int(best // (2 * R))),
         "restart_exact_rho": per_restart,
-        "certified_restarts": int(np.sum(per_restart > (problem.rho_min or 0.0))),
+        "certified": is_certified,
+        "certified_restarts": int(np.sum(certified(per_restart, problem.rho_min))),
         "signal_scale": problem.scale,
         "dtype": cfg.dtype,
     }
@@ -225,6 +256,15 @@ def plan_gradient(
         mip_gap=None, build_time=compile_time, solve_time=loop_time + rate_time,
         model_size=None, planner="gradient", info=info,
     )
+
+
+def certified(exact_rho, rho_min: float | None):
+    """Whether an exact robustness certifies a plan: ``> 0`` and ``>= rho_min`` (no tolerance;
+    elementwise on arrays). Never decided by a smooth value: the sound smooth robustness
+    can exceed the exact one by a rounding error."""
+    exact_rho = np.asarray(exact_rho, float)
+    out = (exact_rho > 0) & (exact_rho >= (0.0 if rho_min is None else rho_min))
+    return bool(out) if out.ndim == 0 else out
 
 
 def smooth_rho_of_plan(plan: Plan, *, beta: float, sound: bool = False) -> float:

@@ -22,9 +22,11 @@ The iterations run as a `jax.lax.while_loop` over chunks of a `jax.lax.scan` of
 the benchmark). After each chunk the *sound* smooth robustness of every restart, a lower
 bound of the exact one at any temperature, evaluated at ``beta_end`` where it is the tightest,
 rates the iterate: each restart keeps its best checkpoint, and with
-``stop_when_certified`` the loop ends at the first chunk where some restart is certified
-(sound rho >= target within the bounds). The caller rates the candidates (each restart's
-final iterate and best checkpoint) with the exact robustness.
+``stop_when_certified`` the loop ends at the first chunk where some restart looks certified
+(sound rho > 0 and >= target within the bounds). Only the caller certifies: it rates the
+candidates (each restart's final iterate and best checkpoint) with the exact robustness, and
+runs the whole schedule when that does not confirm the early stop (the sound value can exceed
+the exact one by a rounding error).
 """
 
 from __future__ import annotations
@@ -319,7 +321,7 @@ def build_runner(cfg: LoopConfig):
         else:
             tier = in_bounds.astype(jnp.int32)
             value = jnp.where(in_bounds, sound - d.input_weight * l1, worst)
-        certified = in_bounds & (sound >= d.target)
+        certified = in_bounds & (sound >= d.target) & (sound > 0)  # confirmed exactly later
         return tier, value, smooth, sound, certified
 
     def better(tier_a, value_a, tier_b, value_b):

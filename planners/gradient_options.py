@@ -59,9 +59,12 @@ class GradientOptions:
         hop_beta_start: the first temperature of the hop rounds (they refine candidates
             that already have the right shape, so they start colder); ``None``: as
             tour_beta_start.
-        sound: use the sound smooth robustness in the loss (a certified lower bound).
-        stop_when_certified: stop at the first checkpoint where some restart is certified
-            (sound rho > 0, or >= rho_min, within the bounds): the fastest certified plan.
+        sound: use the sound smooth robustness in the loss (a lower bound of the exact one,
+            up to rounding: a plan is certified by the exact kernels only).
+        stop_when_certified: stop at the first checkpoint where some restart is certified:
+            within the bounds with exact rho > 0 (and >= rho_min), recomputed in float64 by
+            `stljax.robustness`. The loop stops when the sound smooth rho says so; if the
+            exact kernels do not confirm it, the round runs its whole schedule.
         seed: PRNG seed of the initial guesses.
         model: ``"linear"`` (the scenario's system) or ``"unicycle"``.
         speed_limit: unicycle ``|v|`` bound (m/s); ``None``: the largest finite velocity

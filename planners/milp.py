@@ -20,8 +20,9 @@ binaries (`planners.milp_waiting`).
 
 Failures are explicit: a specification that cannot be met raises `InfeasibleSpecError` naming
 the sub-formula and window that attain the best achievable robustness (found by re-solving the
-max-rho problem), or the region that ``rho_min`` empties (found before any solve); a solver
-stopped without any feasible plan raises `SolverError`.
+max-rho problem; "the best found" when that search stops at its time limit), or the region
+that ``rho_min`` empties (found before any solve); a solver stopped without any feasible plan
+raises `SolverError`.
 
 >>> from planners.scenario import load_scenario
 >>> plan = plan_milp(load_scenario("reach-avoid"))          # doctest: +SKIP
@@ -52,6 +53,7 @@ from planners.milp_waiting import WaitingReduction
 from planners.milp_waiting import waiting_reduction
 from planners.plan import Plan
 from planners.plan import PlanStatus
+from planners.progress import phase
 from planners.scenario import Scenario
 from stljax.formula import Formula
 from stljax.formula import nnf
@@ -263,8 +265,10 @@ def plan_milp(
                                          solve_kwargs, diagnose=diagnose), seed_info,
                               reduction)
     start = time.perf_counter()
+    phase("building the MILP")
     model = build_model(sc, encoding=encoding, formula_nnf=spec_nnf, **encode_kwargs)
     build_time = time.perf_counter() - start
+    phase(f"MILP ({model.size.n_binary} binaries)")
     solution = model.solve(time_limit=opts.time_limit, **solve_kwargs)
     if solution.values is None:
         _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
@@ -302,6 +306,7 @@ def _seed(sc: Scenario, source: str) -> tuple[Plan | np.ndarray, dict]:
         raise ValueError(f"warm_start must be a Plan, inputs or one of {WARM_START_SOURCES}, "
                          f"got {source!r}")
     start = time.perf_counter()
+    phase(f"warm start: {source} planner")
     if source == "mpc":
         return _mpc_seed(sc, start)
     from planners.gradient import GradientOptions
@@ -363,11 +368,13 @@ def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray, encode
 
     def build(bounds):
         step = None if bounds is None else (bounds.lower, bounds.upper)
+        phase("building the MILP" + ("" if bounds is None else " (tightened bounds)"))
         return build_model(sc, step_bounds=step, formula_nnf=spec_nnf, **encode_kwargs)
 
     def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
         # solve_tightened starts from the polished warm start, then from HiGHS's incumbents:
         # no second polish per round
+        phase(f"MILP, tightened ({model.size.n_binary} binaries)")
         return model.solve(time_limit=seconds, **dict(
             solve_kwargs, warm_start=inputs, improve_warm_start=False,
             options=dict(solve_kwargs["options"] or {}, **TIGHTENED_HIGHS_OPTIONS)))
@@ -395,10 +402,15 @@ def _plan_lazy(sc: Scenario, spec_nnf: Formula, base: Formula, parts,
     option, the keyword dicts are `build_model`'s and `MilpModel.solve`'s."""
     opts = sc.options
 
+    rounds = [0]
+
     def build(requirements):
+        rounds[0] += 1
+        phase(f"building the MILP (lazy round {rounds[0]})")
         return build_model(sc, formula_nnf=base, requirements=requirements, **encode_kwargs)
 
     def solve(model: MilpModel, seconds_left: float | None) -> MilpSolution:
+        phase(f"MILP, lazy round {rounds[0]} ({model.size.n_binary} binaries)")
         return model.solve(time_limit=seconds_left, **solve_kwargs)
 
     def threshold(model: MilpModel, solution: MilpSolution) -> float:
@@ -410,7 +422,9 @@ def _plan_lazy(sc: Scenario, spec_nnf: Formula, base: Formula, parts,
     result = solve_lazy(build, solve, parts, lambda m, s: plan_signal(m, sc, s)[2], threshold,
                         time_limit=opts.time_limit, options=lazy_options)
     solution = result.solution
-    if not result.complete:
+    # Ctrl-C: keep the round's incumbent; its exact rho tells whether it meets the spec
+    interrupted = solution.status is PlanStatus.INTERRUPTED and solution.values is not None
+    if not result.complete and not interrupted:
         out_of_time = (result.rounds < lazy_options.max_rounds
                        and solution.status is not PlanStatus.INFEASIBLE)
         if out_of_time and solve_kwargs["warm_start"] is not None:
@@ -575,7 +589,8 @@ def _raise_for(solution: MilpSolution, sc: Scenario, *, diagnose: bool, time_lim
                 best = None
             if best is not None:
                 witness = witness_from_plan(sc.formula, best.signal, best.horizon,
-                                            best_rho=best.exact_rho, rho_min=opts.rho_min)
+                                            best_rho=best.exact_rho, rho_min=opts.rho_min,
+                                            proven=best.status is PlanStatus.OPTIMAL)
                 raise InfeasibleSpecError(_infeasible_message(sc, witness), witness)
         witness = InfeasibleWitness(subformula=sc.formula, window=None, best_rho=-np.inf,
                                     rho_min=sc.options.rho_min)
@@ -605,8 +620,10 @@ def _infeasible_message(sc: Scenario, witness: InfeasibleWitness) -> str:
         dt = sc.dt
         where = (f" at step {a} ({a * dt:g} s)" if a == b
                  else f" over steps [{a}, {b}] ({a * dt:g}-{b * dt:g} s)")
+    best = ("the best achievable robustness is" if witness.best_rho_proven else
+            "the best robustness found (the search for a better one stopped at the time "
+            "limit, not proven the best) is")
     return (
         f"scenario {sc.name!r}: the specification cannot be met with rho >= "
-        f"{witness.rho_min:g}: the best achievable robustness is {witness.best_rho:.4g}, "
-        f"attained by {sub}{where}"
+        f"{witness.rho_min:g}: {best} {witness.best_rho:.4g}, attained by {sub}{where}"
     )

@@ -270,6 +270,8 @@ def solve_lazy(
         if added == 0:
             return LazyResult(model, solution, rounds, True, active, build_time, solve_time,
                               history)
+        if solution.status is PlanStatus.INTERRUPTED:  # Ctrl-C: the caller keeps this plan
+            break
         if solution.status is not PlanStatus.OPTIMAL and left is not None and left <= 0:
             break
     return LazyResult(model, solution, rounds, False, active, build_time, solve_time, history)

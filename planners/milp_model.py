@@ -39,6 +39,7 @@ from planners.encoding_standard import StandardEncoder
 from planners.errors import SolverError
 from planners.plan import ModelSize
 from planners.plan import PlanStatus
+from planners.progress import watch_highs
 from stljax.formula import Formula
 
 OBJECTIVES = ("min-input", "max-rho")
@@ -343,7 +344,8 @@ class MilpModel:
             warm_used = start_objective is not None
         for name, value in opts.items():
             self._check(h.setOptionValue(name, value), f"setOptionValue({name!r})")
-        self._check(h.run(), "run", allow_warning=True)
+        with watch_highs(h, maximise=self.info.objective == "max-rho"):
+            self._check(h.run(), "run", allow_warning=True)
         status = h.getModelStatus()
         info = h.getInfo()
         has_solution = info.primal_solution_status == highspy.kSolutionStatusFeasible

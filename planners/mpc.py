@@ -10,7 +10,8 @@ past states and the current one (fixed) and ``H`` predicted states, and HiGHS so
              (the paper's eq. 11; see below for the known samples),
          the active goal at some time of its window inside t-h .. t+H (when it is there),
 
-then applies ``u_t`` to the plant and moves on, until every goal is met or ``max_time``
+then applies ``u_t`` (clipped to the input box: HiGHS keeps bounds only to its tolerance) to
+the plant and moves on, until every goal is met or ``max_time``
 (the paper's T_max = 100 s) passes. The specification is split by `planners.mpc_spec`:
 ``G[a,b] psi`` gives invariants, ``F[a,b] psi`` goals, visited in window order (the paper's
 ``alpha(g, k)``: only the active goal's rows are live), each discarded once the executed
@@ -57,6 +58,7 @@ A goal whose window passes unmet stops the run (``"deadline"``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -77,11 +79,13 @@ from planners.mpc_plant import make_plant
 from planners.mpc_recheck import MET_TOLERANCE
 from planners.mpc_recheck import build_result
 from planners.mpc_result import MpcResult
+from planners.mpc_result import MpcStatus
 from planners.mpc_result import StepFailure
 from planners.mpc_spec import MpcSpec
 from planners.mpc_spec import split_spec
 from planners.mpc_strategy import STRATEGIES
 from planners.mpc_strategy import make_strategy
+from planners.progress import stop_requested
 from planners.scenario import Scenario
 from stljax.formula import nnf
 
@@ -136,7 +140,10 @@ def run_mpc(
         threads: HiGHS threads (None: HiGHS's default).
         max_lazy_iterations: lazy solves per step at most.
         heading0: the unicycle's initial heading (radians); None: see `planners.mpc_plant`.
-        progress: called as ``progress(step, max_steps)`` before every step.
+        progress: called as ``progress(step, max_steps)`` before every step, and once at the
+            end with the number of steps executed. Inside a command's
+            `planners.progress.monitoring`, Ctrl-C stops the run before the next step (status
+            INTERRUPTED, the steps done so far).
         verbose: HiGHS console output.
 
     Returns:
@@ -189,13 +196,16 @@ def run_mpc(
     loop = _Loop(scenario, spec, model, solver, checker, terminal, rho=rho, h=h, L=L,
                  plant=make_plant(plant, system, scenario.x0, heading0=heading0))
     loop.run(max_steps, progress)
-    return build_result(scenario, spec, loop, model, rho, setup_time=setup_time, options={
+    result = build_result(scenario, spec, loop, model, rho, setup_time=setup_time, options={
         "horizon": H, "history": h, "obstacles": obstacles, "warm_start": bool(warm_start),
         "mip_start": bool(mip_start),
         "plant": plant, "strategy": strategy, "max_time": float(max_time), "big_m": big_m,
         "terminal_weight": terminal_weight, "damping_weight": damping_weight,
         "time_limit": time_limit, "mip_rel_gap": mip_rel_gap, "threads": threads,
     })
+    if loop.interrupted:
+        result = dataclasses.replace(result, status=MpcStatus.INTERRUPTED)
+    return result
 
 
 def _signal_bounds(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -282,6 +292,7 @@ class _Loop:
         self.met: dict[int, int] = {}
         self.failures: list[StepFailure] = []
         self.queue: list[np.ndarray] = []  # the last good plan's inputs from the next step on
+        self.interrupted = False
         self.rec: dict[str, list] = {k: [] for k in ("solve", "python", "plant", "iterations",
                                                      "live", "nodes", "objective")}
 
@@ -296,11 +307,17 @@ class _Loop:
                 if self.active is not None:
                     self._deadline(t, why="the run reached max_time")
                 break
+            if stop_requested():  # Ctrl-C in a command (`planners.progress`)
+                self.interrupted = True
+                break
             if progress is not None:
                 progress(t, max_steps)
             start = time.perf_counter()
             u, solve_time, iterations, live, nodes, objective = self._step(t)
             python = time.perf_counter() - start - solve_time
+            # HiGHS keeps the input bounds to its feasibility tolerance (1e-7): apply the input
+            # inside the box
+            u = np.clip(np.asarray(u, float), self.sc.input_lower, self.sc.input_upper)
             start = time.perf_counter()
             self.plant.apply(u)
             self.inputs.append(u)
@@ -310,8 +327,8 @@ class _Loop:
                                ("iterations", iterations), ("live", live), ("nodes", nodes),
                                ("objective", objective)):
                 self.rec[key].append(value)
-        if progress is not None:
-            progress(max_steps, max_steps)
+        if progress is not None:  # where the run stopped, not max_steps
+            progress(len(self.inputs), max_steps)
 
     def _observe(self, t: int = 0) -> None:
         x = self.plant.observe()

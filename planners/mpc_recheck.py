@@ -2,8 +2,9 @@
 
 Every sub-specification's trace, the whole specification's robustness at time 0 and its trace
 are recomputed with `stljax.robustness` on the executed signal. An invariant whose exact
-robustness is negative anywhere in its window is a violation of the specification (a
-``"violation"`` failure); one that is only below rho_min is reported as not satisfied.
+robustness is negative anywhere in its window (beyond `planners.plan.RHO_TOLERANCE`) is a
+violation of the specification (a ``"violation"`` failure); one that is only below rho_min is
+reported as not satisfied. Every verdict uses `planners.plan.meets_requirement`.
 """
 
 from __future__ import annotations
@@ -17,12 +18,15 @@ from planners.mpc_result import StepFailure
 from planners.mpc_result import StepTimes
 from planners.mpc_result import SubSpecResult
 from planners.mpc_spec import MpcSpec
+from planners.plan import RHO_TOLERANCE
+from planners.plan import meets_requirement
 from planners.scenario import Scenario
 from stljax.robustness import robustness
 from stljax.robustness import robustness_trace
 
-#: Exact robustness at least rho_min - MET_TOLERANCE counts as meeting the margin.
-MET_TOLERANCE = 1e-6
+#: Exact robustness at least rho_min - MET_TOLERANCE counts as meeting the margin (the
+#: planners' one tolerance, `planners.plan.RHO_TOLERANCE`).
+MET_TOLERANCE = RHO_TOLERANCE
 
 
 def build_result(scenario: Scenario, spec: MpcSpec, loop, model, rho: float, *,
@@ -49,8 +53,8 @@ def build_result(scenario: Scenario, spec: MpcSpec, loop, model, rho: float, *,
             window = trace[first: last + 1]
             window = window[~np.isnan(window)]
             value = float(window.min()) if window.size else float("nan")
-            ok = not window.size or value >= rho - MET_TOLERANCE
-            if window.size and value < 0:
+            ok = not window.size or meets_requirement(value, rho)
+            if window.size and not meets_requirement(value, 0.0):
                 tau = first + int(np.nanargmin(trace[first: last + 1]))
                 failures.append(StepFailure(
                     step=tau, kind="violation", name=part.name, text=part.text,
@@ -67,14 +71,19 @@ def build_result(scenario: Scenario, spec: MpcSpec, loop, model, rho: float, *,
             window = trace[first: min(last, T1 - 1) + 1]
             value = float(np.nanmax(window)) if np.isfinite(window).any() else float("nan")
             met = loop.met.get(g)
-            ok = met is not None and first <= met <= last and trace[met] >= rho - MET_TOLERANCE
+            ok = met is not None and first <= met <= last and meets_requirement(trace[met], rho)
             subspecs.append(SubSpecResult(
                 name=goal.name, kind="goal", text=goal.text, body=goal.body, window=(first, last),
                 trace=trace, rho=value, met_step=met, satisfied=bool(ok)))
         spec_rho = float(robustness(scenario.formula, signal, 0, truncate=True))
         spec_trace = np.asarray(robustness_trace(scenario.formula, signal, truncate=True))
     failures.sort(key=lambda f: f.step)
-    ok = not failures and all(s.satisfied for s in subspecs if s.kind == "goal")
+    if failures:
+        status = MpcStatus.FAILED
+    elif meets_requirement(spec_rho, rho) and all(s.satisfied for s in subspecs):
+        status = MpcStatus.SUCCESS
+    else:
+        status = MpcStatus.NOT_MET
     rec = loop.rec
     times = StepTimes(
         solve=np.asarray(rec["solve"], float), python=np.asarray(rec["python"], float),
@@ -88,7 +97,7 @@ def build_result(scenario: Scenario, spec: MpcSpec, loop, model, rho: float, *,
         scenario=scenario.name, states=states, inputs=inputs, signal=signal, poses=poses,
         dt=scenario.dt, spec=scenario.formula, rho_min=rho, spec_rho=spec_rho,
         spec_trace=spec_trace, subspecs=tuple(subspecs),
-        status=MpcStatus.SUCCESS if ok else MpcStatus.FAILED, failures=tuple(failures),
+        status=status, failures=tuple(failures),
         times=times, build_time=model.build_time, setup_time=setup_time, options=options,
         model_size=model.size)
 

@@ -13,14 +13,19 @@ from dataclasses import field
 
 import numpy as np
 
+from planners.plan import meets_requirement
 from stljax.formula import Formula
 
 
 class MpcStatus(enum.Enum):
     """Outcome of a run. Each member carries a ``message`` and ``ok``."""
 
-    SUCCESS = ("success", "every goal met in its window; no step failed", True)
+    SUCCESS = ("success", "the executed trajectory meets the specification with rho >= rho_min "
+               "(exact robustness, to 1e-6); no step failed", True)
+    NOT_MET = ("not met", "the executed trajectory's exact robustness is below rho_min: see "
+               "the table", False)
     FAILED = ("failed", "a step failed or a goal window was missed: see failures", False)
+    INTERRUPTED = ("interrupted", "stopped by the user (Ctrl-C): the steps done so far", False)
 
     def __init__(self, code: str, message: str, ok: bool) -> None:
         self.code = code
@@ -78,8 +83,9 @@ class SubSpecResult:
         rho: the sub-specification's robustness: the min of ``trace`` over the window
             (invariants) or its max (goals); NaN when the window holds no executed step.
         met_step: goals: the step at which the MPC saw it met (None if never).
-        satisfied: invariants: ``rho >= rho_min`` (to 1e-6) over the executed part of the
-            window; goals: met inside the window with ``trace >= rho_min`` there.
+        satisfied: invariants: ``rho >= rho_min`` (`planners.plan.meets_requirement`) over the
+            executed part of the window; goals: met inside the window with ``trace >= rho_min``
+            there (same rule).
     """
 
     name: str
@@ -149,7 +155,9 @@ class MpcResult:
         spec_trace: ``(T+1,)`` the whole specification's exact robustness at every step
             (truncated semantics), as `stljax.robustness.robustness_trace` gives it.
         subspecs: per invariant and goal, a `SubSpecResult`.
-        status: `MpcStatus`; failures: every `StepFailure`, in order.
+        status: `MpcStatus`: SUCCESS exactly when no step failed and ``spec_rho`` and every
+            sub-specification meet rho_min (`planners.plan.meets_requirement`); failures:
+            every `StepFailure`, in order.
         times: per-step `StepTimes`.
         build_time: seconds to build the window model (once).
         setup_time: seconds of the whole set-up before the first step (splitting the spec,
@@ -193,6 +201,11 @@ class MpcResult:
         return self.status.ok
 
     @property
+    def spec_met(self) -> bool:
+        """Whether ``spec_rho`` meets rho_min (`planners.plan.meets_requirement`)."""
+        return meets_requirement(self.spec_rho, self.rho_min)
+
+    @property
     def total_solve_time(self) -> float:
         """Seconds inside HiGHS over the run."""
         return float(self.times.solve.sum())
@@ -230,7 +243,7 @@ class MpcResult:
             f"  MIP steps {int((t.live_binaries > 0).sum())} / {self.n_steps}, lazy solves "
             f"{int(t.lazy_iterations.sum())}, max per step {int(t.lazy_iterations.max(initial=0))}",
             f"  exact robustness of the whole spec: {self.spec_rho:.5f} (rho_min "
-            f"{self.rho_min:g}: {'met' if self.spec_rho >= self.rho_min - 1e-6 else 'NOT met'})",
+            f"{self.rho_min:g}: {'met' if self.spec_met else 'NOT met'})",
             "",
             f"  {'sub-spec':<18} {'kind':<10} {'window [s]':<14} {'rho':>9} {'met at':>9}  "
             "rho >= rho_min",

@@ -46,6 +46,8 @@ from stljax.formula import TrueF
 from stljax.formula import Until
 from stljax.formula import nnf
 from stljax.formula import predicates
+from stljax.formula import spec_context
+from stljax.formula import steps_to_seconds_text
 from stljax.formula import walk
 from stljax.horizon import horizon as formula_horizon
 from stljax.printing import to_string
@@ -165,8 +167,8 @@ def split_spec(
             last = max_steps if conjunct.end is None else min(conjunct.end, max_steps)
             if conjunct.start > max_steps:
                 raise MpcSpecError(
-                    f"{text}: its window starts at step {conjunct.start}, after the end of the "
-                    f"run (step {max_steps}); raise max_time"
+                    f"{text}: its window starts at {_when(formula, conjunct.start)}, after the "
+                    f"end of the run at {_when(formula, max_steps)}; raise max_time"
                 )
             depth = formula_horizon(body)
             _check_depth(text, depth, horizon)
@@ -191,6 +193,14 @@ def split_spec(
     ordered = tuple(goal for _, goal in sorted(goals, key=lambda item: item[0]))
     return MpcSpec(formula=formula, conjuncts=tuple(conjuncts), invariants=tuple(invariants),
                    goals=ordered)
+
+
+def _when(formula: Formula, steps: int) -> str:
+    """``15 s (step 150)`` for a spec written in seconds, else ``step 150``."""
+    context = spec_context(formula)
+    if context is None or context.dt is None:
+        return f"step {steps}"
+    return f"{steps_to_seconds_text(steps, context.dt)} s (step {steps})"
 
 
 def _check_depth(text: str, depth: int, horizon: int) -> None:

@@ -16,11 +16,28 @@ import numpy as np
 
 from stljax.formula import Formula
 
+#: Tolerance of every planner's "requirement met" verdict: a plan (or an executed trajectory)
+#: meets ``rho >= rho_min`` when its exact robustness is at least ``rho_min - RHO_TOLERANCE``.
+#: It is HiGHS's primal feasibility tolerance (1e-6): an optimal MILP plan built with margin
+#: rho_min may miss it by that much, e.g. an obstacle face touched at -1e-9.
+RHO_TOLERANCE = 1e-6
+
+
+def meets_requirement(exact_rho: float, rho_min: float | None) -> bool:
+    """Whether an exact robustness meets ``rho_min`` (None: 0) to `RHO_TOLERANCE`.
+
+    The one rule behind the verdict, the table and the exit code of ``planners plan``,
+    ``run`` and ``compare``; NaN never meets it.
+    """
+    required = 0.0 if rho_min is None else float(rho_min)
+    return bool(float(exact_rho) >= required - RHO_TOLERANCE)
+
 
 class PlanStatus(enum.Enum):
     """Outcome of a planner run. Each member carries a ``message`` and ``has_plan``."""
 
-    OPTIMAL = ("optimal", "solved to optimality within the requested gap", True)
+    OPTIMAL = ("optimal", "proven optimal to the requested MIP gap (|objective - bound| <= "
+               "gap * |objective|, with HiGHS's bound on the best possible objective)", True)
     FEASIBLE = ("feasible", "a plan that meets every constraint, without a proof of optimality",
                 True)
     TIME_LIMIT = ("time-limit", "time limit reached: best plan found so far, see mip_gap", True)
@@ -131,6 +148,12 @@ class Plan:
     def input_l1(self) -> float:
         """``sum_t ||u_t||_1`` of the plan."""
         return float(np.abs(self.inputs).sum())
+
+    @property
+    def meets(self) -> bool:
+        """Whether the exact robustness meets ``rho_min`` (0 for max-rho) to `RHO_TOLERANCE`
+        (`meets_requirement`)."""
+        return meets_requirement(self.exact_rho, self.rho_min)
 
     @property
     def satisfied(self) -> bool:

@@ -11,8 +11,11 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from planners.compare import Comparison
-from planners.plot import draw_regions
-from planners.plot import scenario_roles
+from planners.plot import View
+from planners.plot import channel_unit
+from planners.plot import draw_scene
+from planners.plot import finish_axes
+from planners.plot import place_labels
 
 STYLES = {"gradient": ("#d62728", "-"), "MILP": ("#1f77b4", "--"),
           "MILP warm": ("#2ca02c", ":")}
@@ -33,35 +36,30 @@ def plot_comparison(scenario, comparison: Comparison, *, path: str | Path | None
     """
     fig = Figure(figsize=(6.4, 5.6), layout="constrained")
     ax = fig.subplots()
-    roles = scenario_roles(scenario)
-    draw_regions(ax, scenario.regions, roles)
-    i, j = channels
+    view = View.of(scenario, channels)
     plans = [("gradient", comparison.gradient), ("MILP", comparison.milp)]
     warm = comparison.milp_warm
     if warm is not None and comparison.milp is not None and not np.allclose(
             warm.signal, comparison.milp.signal, atol=1e-6):
         plans.append(("MILP warm", warm))
-    for label, plan in plans:
-        if plan is None:
-            continue
+    plans = [(label, plan) for label, plan in plans if plan is not None]
+    drawn = [view.points(plan.signal) for _, plan in plans]
+    draw_scene(ax, scenario, view, rho_min=0.0, avoid=np.vstack(drawn))
+    for (label, plan), xy in zip(plans, drawn, strict=True):
         color, style = STYLES[label]
-        xy = np.asarray(plan.signal)[:, [i, j]]
         ax.plot(xy[:, 0], xy[:, 1], style, color=color, lw=1.5, zorder=4,
                 label=f"{label}: rho = {plan.exact_rho:.3g}")
         ax.plot(xy[:, 0], xy[:, 1], ".", color=color, ms=3, zorder=4)
-    start = np.asarray(comparison.gradient.signal)[0, [i, j]]
+    start = drawn[0][0]
     ax.plot(*start, "o", color="black", ms=6, zorder=5, label="start")
-    ax.autoscale_view()
-    ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel(f"{scenario.signals[i]}")
-    ax.set_ylabel(f"{scenario.signals[j]}")
-    ax.grid(True, lw=0.3, alpha=0.5)
-    ax.legend(loc="best", fontsize=7)
+    finish_axes(ax, view)
     dist = comparison.distance_max
     title = f"{scenario.name} ({comparison.objective})"
     if np.isfinite(dist):
-        title += f": max distance {dist:.3g}"
+        unit = channel_unit(scenario.signals[channels[0]])
+        title += f": max distance {dist:.3g}" + (f" {unit}" if unit else "")
     ax.set_title(title, fontsize=9)
+    place_labels(fig)
     if path is not None:
         fig.savefig(path, dpi=130)
     return fig

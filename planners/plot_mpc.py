@@ -19,8 +19,12 @@ from matplotlib.patches import Polygon
 
 from planners.mpc_result import MpcResult
 from planners.plot import COLORS
-from planners.plot import draw_regions
-from planners.plot import scenario_roles
+from planners.plot import View
+from planners.plot import draw_scene
+from planners.plot import finish_axes
+from planners.plot import movable_label
+from planners.plot import place_labels
+from planners.plot import point_candidates
 from planners.scenario import Scenario
 
 _VEHICLE = "#d62728"
@@ -74,39 +78,28 @@ def plot_mpc(scenario: Scenario, result: MpcResult, path: str | Path | None = No
     rho_ax = figure.add_subplot(grid[0, 1])
     time_ax = figure.add_subplot(grid[1, 1], sharex=rho_ax)
 
-    roles = scenario_roles(scenario)
-    draw_regions(plane, scenario.regions, roles, rho_min=result.rho_min)
-    i, j = channels
-    xy = result.signal[:, [i, j]]
+    view = View.of(scenario, channels)
+    xy = view.points(result.signal)
+    met = [(goal, xy[goal.met_step]) for goal in result.goals if goal.met_step is not None]
+    draw_scene(plane, scenario, view, rho_min=result.rho_min,
+               avoid=np.vstack([xy] + [point[None] for _, point in met]))
     plane.plot(xy[:, 0], xy[:, 1], "-", color="#1f77b4", lw=1.5, zorder=5, label="executed path")
     plane.plot(*xy[0], "o", color="black", ms=6, zorder=8, label="start")
-    headings = _headings(result, channels)
-    span = float(np.ptp(xy, axis=0).max()) if len(xy) > 1 else 1.0
-    size = 0.035 * max(span, 0.5)
-    every = max(1, int(round(vehicle_every / result.dt)))
-    for t in list(range(0, len(xy), every)) + [len(xy) - 1]:
-        _vehicle(plane, xy[t, 0], xy[t, 1], headings[t], size,
-                 alpha=0.9 if t == len(xy) - 1 else 0.55)
-    for goal in result.goals:
-        if goal.met_step is not None:
-            plane.plot(*xy[goal.met_step], "*", color=COLORS["goal"], mec="black", ms=12,
-                       zorder=9)
-            plane.annotate(f"{goal.name} at {goal.met_step * result.dt:g} s",
-                           xy[goal.met_step], textcoords="offset points", xytext=(8, 8),
-                           fontsize=7, zorder=9)
-    lo, hi = scenario.state_lower, scenario.state_upper
-    C = scenario.system.C
-    if C.shape[1] > max(i, j) and np.array_equal(C[[i, j]], np.eye(C.shape[1])[[i, j]]) and \
-            np.isfinite([lo[i], hi[i], lo[j], hi[j]]).all():
-        plane.add_patch(Polygon([(lo[i], lo[j]), (hi[i], lo[j]), (hi[i], hi[j]),
-                                 (lo[i], hi[j])], closed=True, fill=False, ls="--", lw=0.8,
-                                color="grey"))
-    plane.autoscale_view()
-    plane.set_aspect("equal", adjustable="box")
-    plane.set_xlabel(f"{scenario.signals[i]} [m]")
-    plane.set_ylabel(f"{scenario.signals[j]} [m]")
-    plane.grid(True, lw=0.3, alpha=0.5)
-    plane.legend(loc="best", fontsize=7)
+    if not view.one_d:  # a triangle in (time, value) coordinates would be distorted
+        headings = _headings(result, channels)
+        span = float(np.ptp(xy, axis=0).max()) if len(xy) > 1 else 1.0
+        size = 0.035 * max(span, 0.5)
+        every = max(1, int(round(vehicle_every / result.dt)))
+        for t in list(range(0, len(xy), every)) + [len(xy) - 1]:
+            _vehicle(plane, xy[t, 0], xy[t, 1], headings[t], size,
+                     alpha=0.9 if t == len(xy) - 1 else 0.55)
+    for k, (_, point) in enumerate(met):
+        plane.plot(*point, "*", color=COLORS["goal"], mec="black", ms=12, zorder=9,
+                   label="goal met" if k == 0 else None)
+    finish_axes(plane, view)
+    for goal, point in met:
+        movable_label(plane, f"{goal.name} at {goal.met_step * result.dt:g} s",
+                      point_candidates(point), xy, fontsize=7, zorder=9)
 
     times = np.arange(result.signal.shape[0]) * result.dt
     for sub in result.subspecs:
@@ -143,6 +136,7 @@ def plot_mpc(scenario: Scenario, result: MpcResult, path: str | Path | None = No
                  f"({result.options.get('obstacles')} obstacles, {result.options.get('plant')} "
                  "plant)")
     figure.suptitle(title, fontsize=10)
+    place_labels(figure)
     if path is not None:
         figure.savefig(path, dpi=dpi)
     return figure

@@ -12,13 +12,16 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from planners.plot import movable_label
+from planners.plot import place_labels
 from planners.tracking import LinearVsNonlinearResult
 
 
 def plot_linear_vs_nonlinear(
     result: LinearVsNonlinearResult, path: str | Path | None = None, *, dpi: int = 150
 ) -> Figure:
-    """Left: waypoint regions, the reference and the three executed paths; right: deviations.
+    """Left: waypoint regions (numbered at a corner the paths leave free), the reference and
+    the three executed paths; right: deviations.
 
     Args:
         result: the outcome of `planners.tracking.compare_linear_nonlinear`.
@@ -42,7 +45,6 @@ def plot_linear_vs_nonlinear(
         paths_ax.add_patch(Rectangle((x - w, y - w), 2 * w, 2 * w, facecolor="tab:green",
                                      alpha=0.3, edgecolor="darkgreen",
                                      label="waypoint regions" if i == 1 else None))
-        paths_ax.annotate(str(i), (x + w, y + w), fontsize=8, color="darkgreen")
     ref = result.reference
     paths_ax.plot(ref[:, 0], ref[:, 1], "k--", linewidth=1.0, label="reference")
     paths_ax.plot(result.linear_path[:, 0], result.linear_path[:, 1], color="tab:red",
@@ -57,6 +59,13 @@ def plot_linear_vs_nonlinear(
                  xlabel="x (m)", ylabel="y (m)", aspect="equal",
                  title="Linear vs nonlinear model: executed unicycle paths")
     paths_ax.legend(loc="upper right", fontsize=7)
+    drawn = np.vstack([ref[:, :2], result.linear_path[:, :2], result.nonlinear_path[:, :2],
+                       result.replay_path[:, :2]])
+    for i, (x, y) in enumerate(setup.waypoints, start=1):  # a corner the paths leave free
+        corners = [((x + sx * w, y + sy * w), (2 * sx, 2 * sy), "left" if sx > 0 else "right",
+                    "bottom" if sy > 0 else "top")
+                   for sx, sy in ((1, 1), (-1, 1), (1, -1), (-1, -1))]
+        movable_label(paths_ax, str(i), corners, drawn, fontsize=8, color="darkgreen")
 
     t = setup.dt * np.arange(len(ref))
     curves = (
@@ -76,6 +85,7 @@ def plot_linear_vs_nonlinear(
     error_ax.set_ylim(bottom=0.0)
     error_ax.grid(alpha=0.3)
     error_ax.legend(fontsize=7)
+    place_labels(figure)
     if path is not None:
         figure.savefig(path, dpi=dpi)
     return figure

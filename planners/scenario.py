@@ -96,7 +96,8 @@ class PlannerOptions:
         big_m: ``"tight"`` (per row, from the bounds) or a positive constant such as 1e3.
         horizon: planning horizon in steps (None: ``horizon(spec)``).
         time_limit: solver time limit in seconds.
-        mip_rel_gap: relative MIP gap (None: the planner's default for the objective).
+        mip_rel_gap: relative MIP gap in [0, 1) (None: the planner's default for the
+            objective).
         input_weight: lambda of ``max rho - lambda sum |u|`` (>= 0).
         threads: HiGHS threads (None: HiGHS's default).
     """
@@ -121,11 +122,13 @@ class PlannerOptions:
         if self.horizon is not None and (not _is_int(self.horizon) or self.horizon < 1):
             raise ScenarioError(f"horizon must be a positive number of steps, got "
                                 f"{self.horizon!r}")
-        if not _is_number(self.time_limit) or self.time_limit <= 0:
+        if not _is_number(self.time_limit) or not self.time_limit > 0:  # NaN too
             raise ScenarioError(f"time_limit must be a positive number of seconds, got "
                                 f"{self.time_limit!r}")
         if self.mip_rel_gap is not None:
             _nonneg(self.mip_rel_gap, "mip_rel_gap")
+            if self.mip_rel_gap >= 1:  # a relative gap of 1 or more proves nothing
+                raise ScenarioError(f"mip_rel_gap must be below 1, got {self.mip_rel_gap!r}")
         _nonneg(self.input_weight, "input_weight")
         if self.threads is not None and (not _is_int(self.threads) or self.threads < 1):
             raise ScenarioError(f"threads must be a positive integer, got {self.threads!r}")

@@ -46,6 +46,7 @@ from dataclasses import field
 import jax
 import numpy as np
 
+from planners import progress
 from planners.dynamics import LinearSystem
 from planners.dynamics import ModelError
 from planners.dynamics import double_integrator_2d
@@ -337,6 +338,7 @@ def _linear_on_unicycle(
         start = time.perf_counter()
         theta = poses[t, 2]
         state_di = np.asarray(unicycle_to_double_integrator(poses[t], speed)[0])
+        progress.steps(t, T, label="linear MPC on the unicycle: step")
         with _at_step("linear MPC on the unicycle", t):
             u = mpc.solve(state_di, _window(reference, t, setup.horizon))[0]
         v, v_dot, omega = (float(a) for a in linearization_rates(
@@ -359,6 +361,7 @@ def _linear_replay(
     states, inputs = np.empty((T + 1, 4)), np.empty((T, 2))
     states[0] = [pose0[0], pose0[1], 0.0, 0.0]
     for t in range(T):
+        progress.steps(t, T, label="linear MPC on the double integrator: step")
         with _at_step("linear MPC on the double integrator", t):
             inputs[t] = mpc.solve(states[t], _window(reference, t, setup.horizon))[0]
         states[t + 1] = system.step(states[t], inputs[t])
@@ -398,6 +401,7 @@ def _nonlinear_on_unicycle(
     unconverged, previous = 0, 0.0
     for t in range(T):
         start = time.perf_counter()
+        progress.steps(t, T, label="nonlinear MPC: step")
         with _at_step("nonlinear MPC", t):
             U, converged = mpc.solve(poses[t], _window(reference, t, H),
                                      previous_speed=previous, guess=guess)

@@ -107,7 +107,7 @@ def test_dominance_violation_is_reported(scenario, comparison):
     problems = _checks(scenario, c.gradient, worse, None, c.cold, c.warm_start)
     assert any("below the gradient plan" in p for p in problems)
     mismatch = replace(c.milp, solver_rho=c.milp.exact_rho + 0.01)
-    assert any("!= exact rho" in p for p in _checks(scenario, c.gradient, mismatch, None,
+    assert any("above the exact rho" in p for p in _checks(scenario, c.gradient, mismatch, None,
                                                      c.cold, c.warm_start))
 
 

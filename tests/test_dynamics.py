@@ -176,17 +176,19 @@ def test_rollout_equals_step_by_step_simulation(seed, batch, H):
     for index in np.ndindex(*batch):
         np.testing.assert_allclose(X[index], _step_by_step(system, x0[index], U[index]),
                                    rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(np.asarray(rollout_jax(system, x0, U)), X, rtol=1e-12,
-                               atol=1e-12)
+    with jax.enable_x64(True):  # float64 (rollout_jax runs in the caller's configuration)
+        np.testing.assert_allclose(np.asarray(rollout_jax(system, x0, U)), X, rtol=1e-12,
+                                   atol=1e-12)
 
 
 def test_rollout_broadcasts_batch_dimensions():
     system = double_integrator_2d()
     X = rollout(system, np.zeros(4), np.ones((5, 3, 2)))
     assert X.shape == (5, 4, 4)
-    Xj = rollout_jax(system, np.zeros((2, 1, 4)), np.ones((5, 3, 2)))
-    assert Xj.shape == (2, 5, 4, 4)
-    np.testing.assert_allclose(np.asarray(Xj)[1, 4], X[4], atol=1e-14)
+    with jax.enable_x64(True):  # float64 (rollout_jax runs in the caller's configuration)
+        Xj = rollout_jax(system, np.zeros((2, 1, 4)), np.ones((5, 3, 2)))
+        assert Xj.shape == (2, 5, 4, 4)
+        np.testing.assert_allclose(np.asarray(Xj)[1, 4], X[4], atol=1e-14)
 
 
 def test_rollout_of_the_double_integrator_by_hand():
@@ -212,6 +214,11 @@ def test_rollout_validates_shapes(simulate, x0, U, match):
 
 
 def test_rollout_jax_is_differentiable_and_jit_friendly():
+    with jax.enable_x64(True):  # float64 (rollout_jax runs in the caller's configuration)
+        _check_rollout_jax_gradient()
+
+
+def _check_rollout_jax_gradient():
     system = _random_system(1)
     x0 = jnp.array([0.1, 0.2, -0.3])
 

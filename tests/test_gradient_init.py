@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -76,8 +77,9 @@ def test_parameters_invert_the_input_map():
     u = np.array([[0.1, 1.5], [-0.4, -0.9], [0.0, 0.5]])
     for input_map in ("tanh", "clip"):
         theta = parameters_of_inputs(u, lo, hi, input_map)
-        back = np.asarray(inputs_from_parameters(jnp.asarray(theta), jnp.asarray(lo),
-                                                 jnp.asarray(hi), input_map=input_map))
+        with jax.enable_x64(True):  # the float64 round trip (as the exact rating runs it)
+            back = np.asarray(inputs_from_parameters(jnp.asarray(theta), jnp.asarray(lo),
+                                                     jnp.asarray(hi), input_map=input_map))
         np.testing.assert_allclose(back, u, atol=1e-9)
 
 

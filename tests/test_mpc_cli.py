@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 import pytest
 from helpers import double_integrator_toml
 
 from planners.cli import main
-from planners.commands.run import _Progress
 from planners.mpc import run_mpc
 from planners.plot_mpc import plot_mpc
 from planners.scenario import Scenario
@@ -27,7 +24,9 @@ def test_run_go_to_goal_prints_summary_and_writes_figure(tmp_path, capsys):
     assert "solver time: total" in captured.out and "python time" in captured.out
     assert "goal" in captured.out and f"figure written to {out}" in captured.out
     assert out.stat().st_size > 10_000 and out.read_bytes()[:4] == b"\x89PNG"
-    assert captured.err == ""  # no progress bar: stderr is not a terminal here
+    # stderr is not a terminal here: plain progress lines only, none on stdout
+    assert all(line.startswith("planners run: ") for line in captured.err.splitlines())
+    assert "planners run: " not in captured.out
 
 
 def test_run_failed_scenario_exits_1(tmp_path, capsys):
@@ -56,23 +55,6 @@ def test_bad_input_exits_2_with_one_line(argv, message, capsys):
 def test_bad_usage_exits_2(capsys):
     assert main(["run", "go-to-goal", "--obstacles", "sometimes"]) == 2
     assert "--obstacles" in capsys.readouterr().err
-
-
-class _Tty(io.StringIO):
-    def isatty(self) -> bool:
-        return True
-
-
-def test_progress_bar_only_on_a_terminal():
-    tty, pipe = _Tty(), io.StringIO()
-    for stream in (tty, pipe):
-        bar = _Progress(0.1, stream)
-        for step in range(0, 11):
-            bar(step, 10)
-        bar.close()
-    assert pipe.getvalue() == ""
-    text = tty.getvalue()
-    assert "step 10/10 (1.0 s)" in text and text.endswith("\n") and "\r[" in text
 
 
 def test_plot_mpc_draws_plane_robustness_and_times():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import numpy as np
 import pytest
 import scipy.optimize
@@ -187,6 +188,11 @@ def test_nonlinear_mpc_improves_on_its_guess_within_the_bounds():
 
 
 def test_nonlinear_mpc_gradient_matches_finite_differences():
+    with jax.enable_x64(True):  # as `NonlinearMPC.solve` evaluates it
+        _check_nonlinear_mpc_gradient()
+
+
+def _check_nonlinear_mpc_gradient():
     unicycle, H = Unicycle(0.1), 8
     rng = np.random.default_rng(5)
     flat, pose, ref = rng.normal(size=2 * H) * 0.3, np.array([0.1, 0.2, 0.3]), rng.normal(

@@ -33,6 +33,15 @@ def _circle(pose0: np.ndarray, v: float, omega: float, t: float) -> np.ndarray:
     ])
 
 
+@pytest.fixture(autouse=True)
+def float64_model():
+    """Each test checks the model to float64 precision, in a local ``jax.enable_x64(True)``:
+    the model runs in its caller's configuration, and the planners call it under one (the
+    session stays in JAX's default configuration)."""
+    with jax.enable_x64(True):
+        yield
+
+
 # -- the unicycle -------------------------------------------------------------------------------
 
 

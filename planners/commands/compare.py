@@ -75,24 +75,38 @@ def run(args: argparse.Namespace) -> int:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else None
+    if out is not None and not args.all:
+        from planners.commands._checks import figure_path_problem
+
+        problem = figure_path_problem(args.out)
+        if problem is not None:
+            print(f"{prog}: {problem}", file=sys.stderr)
+            return 2
     if out is not None and args.all:
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             print(f"{prog}: cannot create {out}: {exc.strerror}", file=sys.stderr)
             return 2
+    from planners.progress import EXIT_INTERRUPTED
+    from planners.progress import monitoring
+
+    done, failure = [], None
+    with monitoring(prog) as monitor:
+        for scenario in scenarios:
+            if monitor.interrupted.is_set():  # Ctrl-C: the rows done so far
+                break
+            try:
+                done.append((scenario, compare_planners(
+                    scenario, objective=args.objective, gradient_options=options,
+                    time_limit=args.time_limit, threads=args.threads)))
+            except (InfeasibleSpecError, SolverError, ScenarioError, ValueError) as exc:
+                code = 1 if isinstance(exc, InfeasibleSpecError | SolverError) else 2
+                failure = (f"{prog}: {scenario.name}: {exc}", code)
+                break
+    interrupted = monitor.interrupted.is_set()
     results = []
-    for scenario in scenarios:
-        try:
-            result = compare_planners(scenario, objective=args.objective,
-                                      gradient_options=options, time_limit=args.time_limit,
-                                      threads=args.threads)
-        except (InfeasibleSpecError, SolverError) as exc:
-            print(f"{prog}: {scenario.name}: {exc}", file=sys.stderr)
-            return 1
-        except (ScenarioError, ValueError) as exc:
-            print(f"{prog}: {scenario.name}: {exc}", file=sys.stderr)
-            return 2
+    for scenario, result in done:
         results.append(result)
         if not args.all:
             print(comparison_summary(result))
@@ -107,6 +121,9 @@ def run(args: argparse.Namespace) -> int:
             except (OSError, ValueError) as exc:
                 print(f"{prog}: cannot write {path}: {exc}", file=sys.stderr)
                 return 2
+    if failure is not None and not interrupted:
+        print(failure[0], file=sys.stderr)
+        return failure[1]
     if args.all:
         print(compare_table(results))
         judged = [r.within_10_percent for r in results if r.within_10_percent is not None]
@@ -114,4 +131,8 @@ def run(args: argparse.Namespace) -> int:
               "scenarios with a proven positive optimum")
     elif out is not None:
         print(f"figure written to {out}")
+    if interrupted:
+        print(f"{prog}: interrupted: {len(results)} of {len(scenarios)} scenarios compared "
+              "(the last one's solves stopped early)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0 if all(r.consistent for r in results) else 1

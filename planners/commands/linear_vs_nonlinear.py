@@ -7,8 +7,10 @@ import sys
 
 NAME = "linear-vs-nonlinear"
 HELP = (
-    "Track a 6-waypoint reference with a linear MPC (double integrator + eq. 4) and a nonlinear "
-    "MPC (unicycle); report path deviations and controller times, optionally draw Fig. 1."
+    "Track a 6-waypoint reference with a linear MPC (a double integrator driving the unicycle "
+    "through the paper's feedback linearisation, eq. 4) and a nonlinear MPC (the unicycle); "
+    "report path deviations and controller times; with --out, a figure of the paths and their "
+    "deviations over time (the paper's Fig. 1)."
 )
 
 
@@ -56,10 +58,17 @@ def run(args: argparse.Namespace) -> int:
     except ModelError as exc:
         print(f"planners {NAME}: {exc}", file=sys.stderr)
         return 2
-    try:
-        result = compare_linear_nonlinear(setup)
-    except TrackingError as exc:
-        print(f"planners {NAME}: {exc}", file=sys.stderr)
+    from planners.progress import monitoring
+
+    failure = None
+    # Ctrl-C: KeyboardInterrupt at once (exit 130, `planners.cli`): nothing worth keeping
+    with monitoring(f"planners {NAME}", handle_sigint=False):
+        try:
+            result = compare_linear_nonlinear(setup)
+        except TrackingError as exc:
+            failure = exc
+    if failure is not None:
+        print(f"planners {NAME}: {failure}", file=sys.stderr)
         return 1
     print(result.summary())
     if args.out:

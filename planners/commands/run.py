@@ -9,7 +9,8 @@ NAME = "run"
 HELP = (
     "Run the STL receding-horizon MPC closed loop on a scenario (a built-in name such as "
     "go-to-goal or multi-waypoint, or a TOML file): progress, a summary table, and with --out "
-    "a figure like the paper's Fig. 2/3 with robustness over time."
+    "a figure of the executed path over the regions, each sub-specification's robustness over "
+    "time and the solver time per step (like the paper's Fig. 2 and 3)."
 )
 
 
@@ -39,63 +40,49 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="solver time limit per solve (5)")
 
 
-class _Progress:
-    """A one-line progress bar on stderr, drawn only when stderr is a terminal."""
-
-    def __init__(self, dt: float, stream=None) -> None:
-        self.stream = sys.stderr if stream is None else stream
-        self.dt = dt
-        self.active = bool(getattr(self.stream, "isatty", lambda: False)())
-
-    def __call__(self, step: int, total: int) -> None:
-        if not self.active or (step % 5 and step != total):
-            return
-        width = 30
-        done = int(width * step / max(total, 1))
-        self.stream.write(f"\r[{'#' * done}{'.' * (width - done)}] step {step}/{total} "
-                          f"({step * self.dt:.1f} s)")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.active:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def _fail(message: str, code: int) -> int:
     print(f"planners {NAME}: {message}", file=sys.stderr)
     return code
 
 
 def run(args: argparse.Namespace) -> int:
+    from planners.commands._checks import figure_path_problem
+    from planners.commands._checks import threads_problem
     from planners.errors import InfeasibleSpecError
     from planners.errors import ScenarioError
     from planners.errors import SolverError
     from planners.mpc import run_mpc
+    from planners.mpc_result import MpcStatus
     from planners.mpc_spec import MpcSpecError
     from planners.scenario import load_scenario
 
+    problem = threads_problem(args.threads) or (figure_path_problem(args.out) if args.out
+                                                else None)
+    if problem is not None:
+        return _fail(problem, 2)
     try:
         scenario = load_scenario(args.scenario)
     except ScenarioError as exc:
         return _fail(str(exc).splitlines()[0], 2)
-    progress = _Progress(scenario.dt)
-    try:
-        result = run_mpc(
-            scenario, horizon=args.horizon, history=args.history, rho_min=args.rho_min,
-            max_time=args.max_time, obstacles=args.obstacles, plant=args.plant,
-            strategy=args.strategy, warm_start=not args.no_warm_start, threads=args.threads,
-            time_limit=args.time_limit, progress=progress)
-    except (ScenarioError, MpcSpecError) as exc:
-        progress.close()
-        return _fail(str(exc).splitlines()[0], 2)
-    except InfeasibleSpecError as exc:
-        progress.close()
-        return _fail(str(exc).splitlines()[0], 1)
-    except SolverError as exc:
-        progress.close()
-        return _fail(str(exc).splitlines()[0], 1)
-    progress.close()
+    from planners.progress import EXIT_INTERRUPTED
+    from planners.progress import monitoring
+
+    failure = None
+    with monitoring(f"planners {NAME}", track_solver=False) as monitor:
+        monitor.phase("setting up the MPC (window model, exact checks)")
+        try:
+            result = run_mpc(
+                scenario, horizon=args.horizon, history=args.history, rho_min=args.rho_min,
+                max_time=args.max_time, obstacles=args.obstacles, plant=args.plant,
+                strategy=args.strategy, warm_start=not args.no_warm_start,
+                threads=args.threads, time_limit=args.time_limit,
+                progress=lambda step, total: monitor.steps(step, total, dt=scenario.dt,
+                                                           label="MPC step"))
+        except (ScenarioError, MpcSpecError, InfeasibleSpecError, SolverError) as exc:
+            failure = exc
+    if failure is not None:
+        code = 2 if isinstance(failure, ScenarioError | MpcSpecError) else 1
+        return _fail(str(failure).splitlines()[0], code)
     print(result.summary())
     if args.out:
         from planners.plot_mpc import plot_mpc
@@ -105,4 +92,6 @@ def run(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as exc:
             return _fail(f"cannot write {args.out}: {exc}", 2)
         print(f"figure written to {args.out}")
+    if result.status is MpcStatus.INTERRUPTED:
+        return EXIT_INTERRUPTED
     return 0 if result.success else 1
