@@ -1,4 +1,4 @@
-"""Benchmarks of the gradient planner (`planners.gradient`) and the MILP warm start.
+"""Benchmarks of the gradient planner (`planners.gradient.planner`) and the MILP warm start.
 
 * ``time_to_certified``: wall time of `plan_gradient` with ``stop_when_certified`` (stop at the
   first checkpoint, every 10 iterations, where the sound smooth robustness, a lower bound of
@@ -31,17 +31,17 @@ import jax
 import numpy as np
 import pytest
 
-from planners import gradient_loop
 from planners.compare import compare_planners
-from planners.gradient import GradientOptions
-from planners.gradient import plan_gradient
-from planners.gradient import signal_scale
-from planners.gradient_problem import build_problem
-from planners.milp import build_model
-from planners.scenario import builtin_scenarios
-from planners.scenario import load_scenario
-from planners.warmstart import solve_timed
-from planners.warmstart import warm_start_solution
+from planners.gradient import loop as gradient_loop
+from planners.gradient.planner import GradientOptions
+from planners.gradient.planner import plan_gradient
+from planners.gradient.planner import signal_scale
+from planners.gradient.problem import build_problem
+from planners.milp.planner import build_model
+from planners.milp.warmstart import solve_timed
+from planners.milp.warmstart import warm_start_solution
+from planners.scenarios.scenario import builtin_scenarios
+from planners.scenarios.scenario import load_scenario
 
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 CERTIFY_SCENARIOS = ["reach-avoid"] + (["narrow-passage", "go-to-goal"] if FULL else [])

@@ -29,11 +29,11 @@ import time
 
 import pytest
 
-from planners.milp import build_model
-from planners.milp import plan_from_solution
-from planners.milp import plan_milp
-from planners.scenario import Scenario
-from planners.scenario import load_scenario
+from planners.milp.planner import build_model
+from planners.milp.planner import plan_from_solution
+from planners.milp.planner import plan_milp
+from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import load_scenario
 
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 TIME_LIMIT = float(os.environ.get("STLKIT_BENCH_TIME_LIMIT", "120" if FULL else "30"))
@@ -146,7 +146,7 @@ MIN_INPUT = tuple(n for n in SCENARIOS if scenario(n).options.objective == "min-
 @pytest.mark.parametrize("name", MIN_INPUT)
 def test_solve_tightened(benchmark, name):
     """`plan_milp` warm-started from the cold optimum with objective-cutoff bound tightening
-    (`planners.milp_tighten`: the bounds' LPs, every round's build and solve included)."""
+    (`planners.milp.tighten`: the bounds' LPs, every round's build and solve included)."""
     benchmark.group = f"solve {name}"
     sc = scenario(name).with_options(threads=1)
     cold = plan_milp(sc, time_limit=TIME_LIMIT, **_gaps(sc))
@@ -270,7 +270,7 @@ def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
     for label, options in FORMULATIONS.items():
         options = dict(options)
         if options.get("warm_start") == "gradient":
-            from planners.gradient import plan_gradient
+            from planners.gradient.planner import plan_gradient
 
             start = time.perf_counter()
             warm = plan_gradient(sc)
@@ -297,8 +297,8 @@ def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
     beside them, so ``gradient + warm`` is the end-to-end time of a warm-started plan; the last
     ratio takes the quicker of cold and ``gradient + warm`` (the gradient planner costs more
     than a tiny cold solve)."""
-    from planners.gradient import GradientOptions
-    from planners.gradient import plan_gradient
+    from planners.gradient.planner import GradientOptions
+    from planners.gradient.planner import plan_gradient
 
     for name in names:
         sc = scenario(name, full=True).with_options(objective="max-rho")
@@ -334,10 +334,10 @@ def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None)
     without objective-cutoff bound tightening, from the gradient planner's first plan and from
     the cold optimum (a re-plan) (``--tighten NAME ...``): wall times, the gradient plan's
     included (compiled beforehand; its compilation printed apart). Every run uses the waiting
-    reduction where it applies (`planners.milp_waiting`), one run shows the same without it."""
-    from planners.gradient import GradientOptions
-    from planners.gradient import plan_gradient
-    from planners.milp import GRADIENT_WARM_START
+    reduction where it applies (`planners.milp.waiting`), one run shows the same without it."""
+    from planners.gradient.planner import GradientOptions
+    from planners.gradient.planner import plan_gradient
+    from planners.seeds import GRADIENT_WARM_START
 
     for name in names:
         sc = scenario(name, full=True).with_options(threads=threads)

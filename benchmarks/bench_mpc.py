@@ -23,8 +23,8 @@ import sys
 import numpy as np
 import pytest
 
-from planners.mpc import run_mpc
-from planners.scenario import load_scenario
+from planners.mpc.loop import run_mpc
+from planners.scenarios.scenario import load_scenario
 
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 SCENARIOS = ("go-to-goal", "multi-waypoint")

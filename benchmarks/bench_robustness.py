@@ -8,8 +8,9 @@ Specs (signals ``[x, y, vx, vy]``, boxes in the plane):
 
 Each case times robustness at ``t = 0`` or the full trace for ``N`` trajectories of ``T`` steps,
 float32 or float64, with one engine (``jax``: the jitted XLA kernels; ``native``: the numba
-interpreter of `stljax.native`; ``fused``: the code generated per formula of `stljax.fused`;
-``engine="auto"`` picks among them by size, `stljax.robustness`), and in the same run the
+interpreter of `stljax.kernels.native`; ``fused``: the code generated per formula of
+`stljax.kernels.fused`;
+``engine="auto"`` picks among them by size, `stljax.kernels.robustness`), and in the same run the
 NumPy reference, which must agree with the kernel.
 ``extra_info`` holds the first-call (trace + compile + run) time, the NumPy time, the ratio and
 trajectory-steps per second. Cases above 10**7 steps run only with ``STLKIT_BENCH_FULL=1``::
@@ -34,13 +35,13 @@ import pytest
 from scipy.ndimage import maximum_filter1d
 from scipy.ndimage import minimum_filter1d
 
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.horizon import horizon
-from stljax.regions import Polytope
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.language.horizon import horizon
+from stljax.language.regions import Polytope
 
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 MAX_STEPS = 10**7  # larger cases only with STLKIT_BENCH_FULL=1

@@ -10,14 +10,14 @@ import jax
 import numpy as np
 import pytest
 
-from planners.dynamics import double_integrator_2d
-from planners.dynamics import rollout
-from planners.dynamics import rollout_jax
-from planners.tracking import DEFAULT_WAYPOINTS
-from planners.tracking import reference_trajectory
-from planners.tracking_mpc import LinearTrackingMPC
-from planners.tracking_mpc import NonlinearTrackingMPC
-from planners.unicycle import Unicycle
+from planners.models.dynamics import double_integrator_2d
+from planners.models.dynamics import rollout
+from planners.models.dynamics import rollout_jax
+from planners.models.unicycle import Unicycle
+from planners.tracking.controllers import LinearTrackingMPC
+from planners.tracking.controllers import NonlinearTrackingMPC
+from planners.tracking.study import DEFAULT_WAYPOINTS
+from planners.tracking.study import reference_trajectory
 
 H = 20
 REFERENCE = reference_trajectory(DEFAULT_WAYPOINTS, speed=0.2, dt=0.1)

@@ -1,10 +1,11 @@
-"""Benchmark: `stljax.verify.verify` end to end from a memory-mapped file vs the in-memory kernel.
+"""Benchmark: `stljax.verification.pipeline.verify` end to end from a memory-mapped file vs the
+in-memory kernel.
 
 The paper's Go-To-Goal specification ``alw(not(X(1:2,t) in obstacle)) and ev_[15,20](X(1:2,t) in
 goal)`` (an unbounded ``alw``: every sample is read) on double-integrator trajectories of
 T = 500 samples and 4 float32 channels, written to a ``.npy`` file in a temporary directory.
 
-* ``kernel_in_memory``: `stljax.robustness.robustness` on chunks already on the device (no
+* ``kernel_in_memory``: `stljax.kernels.robustness.robustness` on chunks already on the device (no
   file, no host work; 8 chunks in turn, so the data come from RAM, not from a cache): the
   throughput the end-to-end run is compared with.
 * ``verify_in_memory``: `verify` on those trajectories as one in-memory array (no file).
@@ -39,10 +40,10 @@ import jax
 import numpy as np
 import pytest
 
-from stljax.examples import go_to_goal
-from stljax.robustness import robustness
-from stljax.verify import DEFAULT_CHUNK_BYTES
-from stljax.verify import verify
+from stljax.kernels.robustness import robustness
+from stljax.language.examples import go_to_goal
+from stljax.verification.pipeline import DEFAULT_CHUNK_BYTES
+from stljax.verification.pipeline import verify
 
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 N = int(os.environ.get("STLKIT_BENCH_N", 1_000_000 if FULL else 4_096))
@@ -72,7 +73,8 @@ def dataset(tmp_path_factory):
 
 
 def _chunk() -> int:
-    """The chunk `verify` picks by default (see `stljax.verify.DEFAULT_CHUNK_BYTES`)."""
+    """The chunk `verify` picks by default (see
+    `stljax.verification.pipeline.DEFAULT_CHUNK_BYTES`)."""
     scale = 1 if jax.devices()[0].platform == "cpu" else 4
     size = scale * DEFAULT_CHUNK_BYTES // (T * CHANNELS * 4)
     return -(-size // jax.device_count()) * jax.device_count()
@@ -183,8 +185,8 @@ _PEAK_PROBE = textwrap.dedent(
     """
     import json, resource, sys, time
     import numpy as np
-    from stljax.examples import go_to_goal
-    from stljax.verify import verify
+    from stljax.language.examples import go_to_goal
+    from stljax.verification.pipeline import verify
 
 
     def peak_kib():

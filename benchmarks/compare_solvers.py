@@ -26,11 +26,11 @@ import highspy  # noqa: E402
 from bench_milp import ISSUE  # noqa: E402
 from bench_milp import scenario as bench_scenario  # noqa: E402
 
-from planners.milp import build_model  # noqa: E402
-from planners.milp_model import new_highs  # noqa: E402
-from planners.milp_model import plan_status  # noqa: E402
-from planners.scenario import builtin_scenarios  # noqa: E402
-from planners.scenario import load_scenario  # noqa: E402
+from planners.milp.model import new_highs  # noqa: E402
+from planners.milp.model import plan_status  # noqa: E402
+from planners.milp.planner import build_model  # noqa: E402
+from planners.scenarios.scenario import builtin_scenarios  # noqa: E402
+from planners.scenarios.scenario import load_scenario  # noqa: E402
 
 
 def resolve(name: str):

@@ -1,7 +1,7 @@
-"""``python -m planners``: the ``planners`` command (`planners.cli`)."""
+"""``python -m planners``: the ``planners`` command (`planners.cli.main`)."""
 
 import sys
 
-from planners.cli import main
+from planners.cli.main import main
 
 sys.exit(main())

@@ -2,9 +2,9 @@
 
 `compare_planners` runs, on the same model (dynamics, bounds, horizon, objective):
 
-1. the gradient planner (`planners.gradient`);
-2. the MILP cold (`planners.milp.build_model` + `planners.warmstart.solve_timed`);
-3. the MILP warm-started from the gradient plan (`planners.warmstart.warm_start_solution`).
+1. the gradient planner (`planners.gradient.planner`);
+2. the MILP cold (`planners.milp.planner.build_model` + `planners.milp.warmstart.solve_timed`);
+3. the MILP warm-started from the gradient plan (`planners.milp.warmstart.warm_start_solution`).
 
 and reports side by side the exact robustness of each plan, whether it meets the
 specification (`planners.plan.meets_requirement`), its objective and input cost, times
@@ -33,18 +33,18 @@ from dataclasses import field
 
 import numpy as np
 
-from planners.gradient import GradientOptions
-from planners.gradient import plan_gradient
-from planners.milp import build_model
-from planners.milp import plan_from_solution
+from planners.gradient.planner import GradientOptions
+from planners.gradient.planner import plan_gradient
+from planners.milp.planner import build_model
+from planners.milp.planner import plan_from_solution
+from planners.milp.warmstart import TimedSolve
+from planners.milp.warmstart import WarmStart
+from planners.milp.warmstart import solve_timed
+from planners.milp.warmstart import warm_start_solution
 from planners.plan import Plan
 from planners.plan import PlanStatus
 from planners.progress import phase
-from planners.scenario import Scenario
-from planners.warmstart import TimedSolve
-from planners.warmstart import WarmStart
-from planners.warmstart import solve_timed
-from planners.warmstart import warm_start_solution
+from planners.scenarios.scenario import Scenario
 
 #: Tolerance of the dominance check, relative to ``1 + |objective|``: the MILP's gaps
 #: (1e-6 relative, 1e-7 absolute for max-rho) and float32 in the gradient planner.

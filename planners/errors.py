@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from stljax.formula import Formula
+from stljax.language.formula import Formula
 
 
 class ScenarioError(ValueError):

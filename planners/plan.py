@@ -1,9 +1,10 @@
 """The result of every planner: a frozen `Plan` and its `PlanStatus`.
 
-The MILP planner (`planners.milp`) and the gradient planner return the same type, so a caller
+The MILP planner (`planners.milp.planner`) and the gradient planner return the same type, so a
+caller
 can compare or re-check plans without knowing which planner made them. A plan's robustness is
 never reported on the solver's word alone: `Plan.exact_rho` is recomputed from the trajectory
-with the exact kernels of `stljax.robustness`.
+with the exact kernels of `stljax.kernels.robustness`.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import field
 
 import numpy as np
 
-from stljax.formula import Formula
+from stljax.language.formula import Formula
 
 #: Tolerance of every planner's "requirement met" verdict: a plan (or an executed trajectory)
 #: meets ``rho >= rho_min`` when its exact robustness is at least ``rho_min - RHO_TOLERANCE``.
@@ -100,7 +101,7 @@ class Plan:
             ``sum |u|`` (min-input, minimised) or ``rho - lambda sum |u|`` (max-rho, maximised).
         solver_rho: the robustness the solver certifies: its rho variable for ``"max-rho"``,
             ``rho_min`` for ``"min-input"`` (the margin every predicate was given).
-        exact_rho: the robustness of ``signal`` recomputed with `stljax.robustness` (the min
+        exact_rho: the robustness of ``signal`` recomputed with `stljax.kernels.robustness` (the min
             over the evaluation times).
         rho_min: the requested minimum robustness (``None`` for ``"max-rho"``).
         status: the `PlanStatus`.

@@ -1,7 +1,7 @@
-"""``python -m stljax``: the ``stljax`` command (`stljax.cli`)."""
+"""``python -m stljax``: the ``stljax`` command (`stljax.cli.main`)."""
 
 import sys
 
-from stljax.cli import main
+from stljax.cli.main import main
 
 sys.exit(main())

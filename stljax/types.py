@@ -17,7 +17,7 @@ ArrayLike: TypeAlias = jax.typing.ArrayLike
 Signal: TypeAlias = jax.Array
 
 #: A robustness trace: ``(..., L)`` float array, one value per evaluation time (a NumPy
-#: array for float64 results while JAX's x64 is off, see `stljax.robustness`).
+#: array for float64 results while JAX's x64 is off, see `stljax.kernels.robustness`).
 Trace: TypeAlias = jax.Array | np.ndarray
 
 #: Robustness at one time: ``(...)`` float array, one value per trajectory (as `Trace`).

@@ -3,7 +3,7 @@ a test that needs x64 uses a local ``jax.enable_x64(True)``. Warnings are errors
 
 import os
 
-# The command-line programs keep JAX's compiled kernels on disk (`stljax.subcommands.
+# The command-line programs keep JAX's compiled kernels on disk (`stljax.cli.subcommands.
 # use_jax_cache`); the tests that run them in-process must not change this session's JAX
 # configuration nor write to the user's cache (tested on its own in a subprocess).
 os.environ["STLKIT_JAX_CACHE_DIR"] = "off"

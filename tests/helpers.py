@@ -11,19 +11,19 @@ import math
 import numpy as np
 from hypothesis import strategies as st
 
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.formula import FalseF
-from stljax.formula import Formula
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Or
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import Until
-from stljax.horizon import horizon
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.language.formula import FalseF
+from stljax.language.formula import Formula
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Or
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import Until
+from stljax.language.horizon import horizon
 
 # Tolerance policy: absolute+relative, by dtype.
 TOLERANCE = {np.dtype("float64"): 1e-9, np.dtype("float32"): 1e-5}
@@ -221,7 +221,8 @@ def reference_robustness(
 ) -> float:
     """Robustness of ``formula`` at step ``t`` of one trajectory ``(T, n)``, in float64.
 
-    Straight from the quantitative semantics (stljax/formula.py, stljax/robustness.py):
+    Straight from the quantitative semantics (stljax/language/formula.py,
+    stljax/kernels/robustness.py):
     ``I = [t, t']`` (inclusive) or ``[t, t'-1]`` (strict) for until and release; an unbounded
     window ends at the last time its operand is defined (``T - 1 - horizon(operand)``, or
     ``T - 1`` with ``truncate``); with ``truncate`` windows are clipped at ``T - 1`` and an empty

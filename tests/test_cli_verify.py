@@ -12,8 +12,8 @@ import sys
 import numpy as np
 import pytest
 
-from stljax.cli import main
-from stljax.commands import verify as command
+from stljax.cli.commands import verify as command
+from stljax.cli.main import main
 
 REGIONS = """
 [regions.goal]
@@ -135,7 +135,7 @@ def test_out_csv_trajectory_ids_from_a_csv_input(files, capsys):
 
 
 def test_interrupted_run_keeps_the_finished_rows(files, capsys, monkeypatch):
-    from stljax.report import ResultWriter
+    from stljax.verification.report import ResultWriter
 
     original = ResultWriter.write
     calls = []
@@ -177,7 +177,7 @@ def test_progress_bar_on_a_terminal(files):
 
 
 def command_parser():
-    from stljax.cli import build_parser
+    from stljax.cli.main import build_parser
 
     return build_parser()
 
@@ -280,13 +280,13 @@ def test_no_command_exits_2(capsys):
 def test_console_script_in_a_subprocess(files):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     run = subprocess.run(
-        [sys.executable, "-m", "stljax.cli", *_args(files, data="missing.npy")],
+        [sys.executable, "-m", "stljax.cli.main", *_args(files, data="missing.npy")],
         capture_output=True, text=True, env=env, timeout=120,
     )
     assert run.returncode == 2 and run.stdout == ""
     assert run.stderr.count("\n") == 1 and "Traceback" not in run.stderr
     run = subprocess.run(
-        [sys.executable, "-m", "stljax.cli", *_args(files, data="good.npy")],
+        [sys.executable, "-m", "stljax.cli.main", *_args(files, data="good.npy")],
         capture_output=True, text=True, env=env, timeout=120,
     )
     assert run.returncode == 0, run.stderr

@@ -1,4 +1,4 @@
-"""planners.warmstart and planners.compare: complete warm starts, timed solves, the cross-check
+"""planners.milp.warmstart and planners.compare: complete warm starts, timed solves, the cross-check
 and its bug detector, the figure and the ``planners compare`` command."""
 
 from __future__ import annotations
@@ -9,21 +9,21 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from planners.cli import main
+from planners.cli.main import main
 from planners.compare import _checks
 from planners.compare import compare_planners
 from planners.compare import compare_table
 from planners.compare import comparison_summary
-from planners.gradient import GradientOptions
-from planners.gradient import plan_gradient
-from planners.milp import build_model
+from planners.gradient.planner import GradientOptions
+from planners.gradient.planner import plan_gradient
+from planners.milp.planner import build_model
+from planners.milp.warmstart import apply_warm_start
+from planners.milp.warmstart import solve_timed
+from planners.milp.warmstart import violations
+from planners.milp.warmstart import warm_start_solution
 from planners.plan import PlanStatus
-from planners.plot_compare import plot_comparison
-from planners.scenario import load_scenario
-from planners.warmstart import apply_warm_start
-from planners.warmstart import solve_timed
-from planners.warmstart import violations
-from planners.warmstart import warm_start_solution
+from planners.plots.compare import plot_comparison
+from planners.scenarios.scenario import load_scenario
 
 QUICK = GradientOptions(restarts=32, iterations=600, check_every=50)
 
@@ -146,7 +146,7 @@ def test_cli_compare_usage_errors(capsys):
 
 
 def test_plan_milp_warm_started_from_the_gradient_planner(scenario):
-    from planners.milp import plan_milp
+    from planners.milp.planner import plan_milp
 
     cold = plan_milp(scenario, threads=1)
     warm = plan_milp(scenario, threads=1, warm_start="gradient")
@@ -161,7 +161,7 @@ def test_plan_milp_warm_started_from_the_gradient_planner(scenario):
 
 
 def test_an_unknown_warm_start_source_is_an_error(scenario):
-    from planners.milp import plan_milp
+    from planners.milp.planner import plan_milp
 
     with pytest.raises(ValueError,
                        match=r"warm_start must be a Plan, inputs or one of \('gradient', 'mpc'\)"):

@@ -6,9 +6,9 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from planners.gradient import GradientOptions
-from planners.gradient import plan_gradient
-from planners.scenario import load_scenario
+from planners.gradient.planner import GradientOptions
+from planners.gradient.planner import plan_gradient
+from planners.scenarios.scenario import load_scenario
 
 
 def test_gradient_float64_option_is_not_truncated_with_x64_off():

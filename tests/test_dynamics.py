@@ -13,13 +13,13 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from planners.dynamics import LinearSystem
-from planners.dynamics import ModelError
-from planners.dynamics import _rollout_jax
-from planners.dynamics import double_integrator_2d
-from planners.dynamics import prediction_matrices
-from planners.dynamics import rollout
-from planners.dynamics import rollout_jax
+from planners.models.dynamics import LinearSystem
+from planners.models.dynamics import ModelError
+from planners.models.dynamics import _rollout_jax
+from planners.models.dynamics import double_integrator_2d
+from planners.models.dynamics import prediction_matrices
+from planners.models.dynamics import rollout
+from planners.models.dynamics import rollout_jax
 
 
 def _analytic_double_integrator(dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -11,30 +11,30 @@ from helpers import formulas
 from hypothesis import given
 from hypothesis import settings
 
-import stljax.formula
+import stljax.language.formula
 from stljax.errors import FormulaError
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.formula import FalseF
-from stljax.formula import Formula
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Or
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import Until
-from stljax.formula import always
-from stljax.formula import conj
-from stljax.formula import disj
-from stljax.formula import eventually
-from stljax.formula import linear_predicate
-from stljax.formula import n_channels
-from stljax.formula import nnf
-from stljax.formula import predicates
-from stljax.formula import until
-from stljax.formula import walk
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.language.formula import FalseF
+from stljax.language.formula import Formula
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Or
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import Until
+from stljax.language.formula import always
+from stljax.language.formula import conj
+from stljax.language.formula import disj
+from stljax.language.formula import eventually
+from stljax.language.formula import linear_predicate
+from stljax.language.formula import n_channels
+from stljax.language.formula import nnf
+from stljax.language.formula import predicates
+from stljax.language.formula import until
+from stljax.language.formula import walk
 
 a = Predicate((0,), (1.0,), 0.0)
 b = Predicate((1,), (1.0,), 0.5)
@@ -355,5 +355,5 @@ def test_nnf_rejects_unknown_nodes():
 
 
 def test_doctests_of_the_formula_module():
-    result = doctest.testmod(stljax.formula)
+    result = doctest.testmod(stljax.language.formula)
     assert result.failed == 0 and result.attempted > 0

@@ -1,4 +1,5 @@
-"""The fused engine (`stljax.fused`, `stljax.codegen`): its flat kernels, code generation, cache,
+"""The fused engine (`stljax.kernels.fused`, `stljax.kernels.codegen`): its flat kernels, code
+generation, cache,
 fast-path limit, channel copy and engine choice.
 
 `test_robustness.py` runs every reference test under this engine too, and `test_native.py`
@@ -17,24 +18,24 @@ import pytest
 from helpers import assert_same_values
 from helpers import engine_outputs
 
-from stljax import codegen
-from stljax import fused
-from stljax import native
-from stljax import program
 from stljax.errors import SignalError
-from stljax.evaluation import build_plan
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.horizon import horizon
-from stljax.regions import Polytope
-from stljax.robustness import AUTO_FUSED_MIN_STEPS
-from stljax.robustness import ENGINES
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
+from stljax.kernels import codegen
+from stljax.kernels import fused
+from stljax.kernels import native
+from stljax.kernels import program
+from stljax.kernels.evaluation import build_plan
+from stljax.kernels.robustness import AUTO_FUSED_MIN_STEPS
+from stljax.kernels.robustness import ENGINES
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.language.horizon import horizon
+from stljax.language.regions import Polytope
 
 
 def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicate:

@@ -1,4 +1,5 @@
-"""planners.gradient: plans are consistent with the dynamics, the bounds and the exact kernels;
+"""planners.gradient.planner: plans are consistent with the dynamics, the bounds and the exact
+kernels;
 the best restart is chosen by the exact robustness; compilation is reused; the unicycle."""
 
 from __future__ import annotations
@@ -10,14 +11,14 @@ import jax
 import numpy as np
 import pytest
 
-from planners import gradient_loop
-from planners.dynamics import rollout
-from planners.gradient import GradientOptions
-from planners.gradient import plan_gradient
+from planners.gradient import loop as gradient_loop
+from planners.gradient.planner import GradientOptions
+from planners.gradient.planner import plan_gradient
+from planners.models.dynamics import rollout
+from planners.models.unicycle import Unicycle
 from planners.plan import PlanStatus
-from planners.scenario import load_scenario
-from planners.unicycle import Unicycle
-from stljax.robustness import robustness
+from planners.scenarios.scenario import load_scenario
+from stljax.kernels.robustness import robustness
 
 # Small and quick: the full-size runs are in benchmarks/bench_gradient.py.
 QUICK = GradientOptions(restarts=32, iterations=600, check_every=50)
@@ -119,7 +120,7 @@ def test_float64_and_clip_map(reach_avoid):
 
 
 def test_python_loop_baseline_matches_the_compiled_loop(reach_avoid):
-    from planners.gradient_problem import build_problem
+    from planners.gradient.problem import build_problem
 
     opts = GradientOptions(restarts=2, iterations=6, check_every=6)
     problem = build_problem(reach_avoid, opts, objective=None, rho_min=None, horizon=None,

@@ -1,4 +1,4 @@
-"""planners.gradient_init and planners.gradient_routes: the gradient planner's tour restarts
+"""planners.gradient.initial and planners.gradient.routes: the gradient planner's tour restarts
 (targets and avoided regions read from the spec, routes around obstacles, tracking inputs)."""
 
 from __future__ import annotations
@@ -8,19 +8,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from planners.dynamics import rollout
-from planners.gradient_init import initial_parameters
-from planners.gradient_init import parameters_of_inputs
-from planners.gradient_init import target_points
-from planners.gradient_init import tour_orders
-from planners.gradient_init import tracking_inputs
-from planners.gradient_loop import inputs_from_parameters
-from planners.gradient_routes import RouteMap
-from planners.gradient_routes import avoid_regions
-from planners.gradient_routes import visit_targets
-from planners.scenario import load_scenario
-from stljax.parser import parse
-from stljax.regions import Polytope
+from planners.gradient.initial import initial_parameters
+from planners.gradient.initial import parameters_of_inputs
+from planners.gradient.initial import target_points
+from planners.gradient.initial import tour_orders
+from planners.gradient.initial import tracking_inputs
+from planners.gradient.loop import inputs_from_parameters
+from planners.gradient.routes import RouteMap
+from planners.gradient.routes import avoid_regions
+from planners.gradient.routes import visit_targets
+from planners.models.dynamics import rollout
+from planners.scenarios.scenario import load_scenario
+from stljax.language.parser import parse
+from stljax.language.regions import Polytope
 
 
 @pytest.fixture(scope="module")

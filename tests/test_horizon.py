@@ -7,23 +7,23 @@ from helpers import formulas
 from hypothesis import given
 from hypothesis import settings
 
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.formula import FalseF
-from stljax.formula import Formula
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Or
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import Until
-from stljax.formula import nnf
-from stljax.horizon import horizon
-from stljax.horizon import is_bounded
-from stljax.parser import parse
-from stljax.regions import Polytope
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.language.formula import FalseF
+from stljax.language.formula import Formula
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Or
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import Until
+from stljax.language.formula import nnf
+from stljax.language.horizon import horizon
+from stljax.language.horizon import is_bounded
+from stljax.language.parser import parse
+from stljax.language.regions import Polytope
 
 mu = Predicate((0,), (1.0,), 0.0)
 nu = Predicate((1,), (-1.0,), 0.5)

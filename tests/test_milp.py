@@ -2,7 +2,8 @@
 encodings, tight and constant big-M, errors, statuses and model reuse.
 
 Every plan is re-checked: for max-rho the solver's rho equals the exact robustness
-(`stljax.robustness`) of its own trajectory to 1e-6; for min-input the exact robustness is at
+(`stljax.kernels.robustness`) of its own trajectory to 1e-6; for min-input the exact robustness is
+at
 least rho_min - 1e-6; the trajectory obeys the dynamics and the bounds.
 """
 
@@ -15,29 +16,29 @@ import highspy
 import numpy as np
 import pytest
 
-from planners.dynamics import LinearSystem
 from planners.errors import InfeasibleSpecError
 from planners.errors import SolverError
-from planners.milp import build_model
-from planners.milp import plan_from_solution
-from planners.milp import plan_milp
-from planners.milp_model import plan_status
+from planners.milp.model import plan_status
+from planners.milp.planner import build_model
+from planners.milp.planner import plan_from_solution
+from planners.milp.planner import plan_milp
+from planners.models.dynamics import LinearSystem
 from planners.plan import Plan
 from planners.plan import PlanStatus
-from planners.scenario import PlannerOptions
-from planners.scenario import Scenario
-from planners.scenario import load_scenario
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.formula import FalseF
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Or
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import Until
+from planners.scenarios.scenario import PlannerOptions
+from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import load_scenario
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.language.formula import FalseF
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Or
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import Until
 
 TOL = 1e-6
 
@@ -319,8 +320,8 @@ def test_time_limit_returns_the_warm_start_incumbent_with_its_gap():
     a_y, a_x = 1.05 / 2.1**2, 1.25 / 2.3**2  # a (N dt)^2 = distance
     warm[:21, 1], warm[21:42, 1] = a_y, -a_y
     warm[42:65, 0], warm[65:88, 0] = a_x, -a_x
-    from planners.dynamics import rollout
-    from planners.milp import exact_robustness
+    from planners.milp.planner import exact_robustness
+    from planners.models.dynamics import rollout
 
     states = rollout(sc.system, sc.x0, warm)
     assert exact_robustness(sc.formula, states, [0]) >= 0.2 - 1e-9
@@ -343,8 +344,8 @@ def test_warm_start_has_the_right_shape():
 
 def test_quiet_unless_verbose():
     code = (
-        "from planners.milp import plan_milp\n"
-        "from planners.scenario import load_scenario\n"
+        "from planners.milp.planner import plan_milp\n"
+        "from planners.scenarios.scenario import load_scenario\n"
         "plan_milp(load_scenario('reach-avoid'))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -414,9 +415,9 @@ def test_thread_counts_give_the_same_plan():
 
 def test_encoder_activation_columns_switch_instances():
     """`SpecEncoder.require(activation=...)`: an instance binds only when its column is 1."""
-    from planners.encoding import SpecEncoder
-    from planners.encoding_base import Builder
-    from planners.encoding_base import SignalMap
+    from planners.milp.encoding.base import Builder
+    from planners.milp.encoding.base import SignalMap
+    from planners.milp.encoding.strong import SpecEncoder
 
     b = Builder()
     xs = b.add_cols(2, -5.0, 5.0, kind="state").reshape(2, 1)
@@ -452,8 +453,8 @@ def test_warm_start_with_threads_in_a_fresh_process():
     thread count (it used to start it with the default, and the MIP then failed)."""
     code = (  # the warm-started solve is the first HiGHS run of its process
         "import numpy as np\n"
-        "from planners.milp import plan_milp\n"
-        "from planners.scenario import load_scenario\n"
+        "from planners.milp.planner import plan_milp\n"
+        "from planners.scenarios.scenario import load_scenario\n"
         "sc = load_scenario('reach-avoid')\n"
         "again = plan_milp(sc, threads=1, warm_start=np.zeros((10, 2)))\n"
         "print(again.status.name, again.info['warm_start_used'])\n"

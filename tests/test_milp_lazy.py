@@ -1,4 +1,4 @@
-"""Lazy row generation (`planners.milp_lazy`): the same optimum as the full MILP, fewer binaries.
+"""Lazy row generation (`planners.milp.lazy`): the same optimum as the full MILP, fewer binaries.
 
 Every lazy plan is compared with the full model's plan (``lazy=False``) on the same problem:
 the objectives agree to the MIP gap, and the plan meets the whole specification by the exact
@@ -17,27 +17,27 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from planners.commands.plan import summary_table
-from planners.dynamics import LinearSystem
+from planners.cli.commands.plan import summary_table
 from planners.errors import InfeasibleSpecError
 from planners.errors import SolverError
-from planners.milp import plan_milp
-from planners.milp_lazy import LazyOptions
-from planners.milp_lazy import LazyPart
-from planners.milp_lazy import needs_binaries
-from planners.milp_lazy import split_lazy
-from planners.milp_lazy import violated_instances
-from planners.scenario import PlannerOptions
-from planners.scenario import Scenario
-from planners.scenario import load_scenario
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.formula import Or
-from stljax.formula import Predicate
-from stljax.formula import TrueF
-from stljax.formula import nnf
-from stljax.horizon import horizon
+from planners.milp.lazy import LazyOptions
+from planners.milp.lazy import LazyPart
+from planners.milp.lazy import needs_binaries
+from planners.milp.lazy import split_lazy
+from planners.milp.lazy import violated_instances
+from planners.milp.planner import plan_milp
+from planners.models.dynamics import LinearSystem
+from planners.scenarios.scenario import PlannerOptions
+from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import load_scenario
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.language.formula import Or
+from stljax.language.formula import Predicate
+from stljax.language.formula import TrueF
+from stljax.language.formula import nnf
+from stljax.language.horizon import horizon
 
 GO_TO_GOAL_40 = "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)"
 ALWAYS_ALL = LazyOptions(min_instances=0, full_fraction=1.0)  # never activate a part whole
@@ -179,8 +179,8 @@ def test_time_limit_without_a_plan_is_a_clear_error():
 def test_time_limit_in_a_later_round_names_the_rounds(monkeypatch):
     # round 1 plans, round 2 runs out of time without a plan: the error counts every round's
     # seconds, not the last round's few
-    from planners.milp_model import MilpModel
-    from planners.milp_model import MilpSolution
+    from planners.milp.model import MilpModel
+    from planners.milp.model import MilpSolution
     from planners.plan import PlanStatus
 
     real_solve = MilpModel.solve
@@ -202,9 +202,9 @@ def test_time_limit_in_a_later_round_names_the_rounds(monkeypatch):
 def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
     # the rounds ran out of time on a relaxed incumbent that misses left-out instances: with a
     # warm start that meets the spec, the time limit still returns a plan of the full problem
-    import planners.milp as milp
-    from planners.milp_lazy import LazyResult
-    from planners.milp_lazy import solve_lazy
+    import planners.milp.planner as milp
+    from planners.milp.lazy import LazyResult
+    from planners.milp.lazy import solve_lazy
 
     sc = short_go_to_goal()
     reference = plan_milp(sc, lazy=False)

@@ -18,13 +18,13 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from planners.dynamics import LinearSystem
 from planners.errors import InfeasibleSpecError
-from planners.milp import plan_milp
-from planners.scenario import PlannerOptions
-from planners.scenario import Scenario
-from stljax.horizon import horizon
-from stljax.robustness import robustness
+from planners.milp.planner import plan_milp
+from planners.models.dynamics import LinearSystem
+from planners.scenarios.scenario import PlannerOptions
+from planners.scenarios.scenario import Scenario
+from stljax.kernels.robustness import robustness
+from stljax.language.horizon import horizon
 
 N = 3
 FREE = LinearSystem(np.zeros((N, N)), np.eye(N), np.eye(N), np.zeros((N, N)), 1.0)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from planners.errors import InfeasibleSpecError
-from planners.milp import plan_milp
-from planners.plot import plot_plan
-from planners.plot import region_roles
-from planners.scenario import load_scenario
+from planners.milp.planner import plan_milp
+from planners.plots.scene import plot_plan
+from planners.plots.scene import region_roles
+from planners.scenarios.scenario import load_scenario
 
 TOL = 1e-6
 

@@ -1,4 +1,4 @@
-"""Objective-cutoff bound tightening (`planners.milp_tighten`): valid bounds, the same optimum.
+"""Objective-cutoff bound tightening (`planners.milp.tighten`): valid bounds, the same optimum.
 
 The bounds must contain every plan that costs at most the cutoff (checked on the optimal plan
 of the untightened model), and a tightened solve must return the cold solve's optimum, with the
@@ -13,15 +13,15 @@ import time
 import numpy as np
 import pytest
 
-import planners.milp_tighten as milp_tighten
-from planners.commands.plan import summary_table
-from planners.milp import build_model
-from planners.milp import plan_from_solution
-from planners.milp import plan_milp
-from planners.milp_tighten import solve_tightened
-from planners.milp_tighten import tighten_state_bounds
+import planners.milp.tighten as milp_tighten
+from planners.cli.commands.plan import summary_table
+from planners.milp.planner import build_model
+from planners.milp.planner import plan_from_solution
+from planners.milp.planner import plan_milp
+from planners.milp.tighten import solve_tightened
+from planners.milp.tighten import tighten_state_bounds
 from planners.plan import PlanStatus
-from planners.scenario import load_scenario
+from planners.scenarios.scenario import load_scenario
 
 # The paper's Go-To-Goal with a goal window of [3, 4] s (T = 40): a few seconds in all.
 GO_TO_GOAL_40 = "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)"
@@ -249,7 +249,7 @@ def test_polish_solution_raises_rho_of_a_max_rho_plan(scenario, costlier):
 
 
 def test_plan_milp_starts_from_the_polished_warm_start(scenario, cold, costlier, monkeypatch):
-    from planners.milp_model import MilpModel
+    from planners.milp.model import MilpModel
 
     seen = []
     polish = MilpModel.polish_solution
@@ -285,7 +285,7 @@ def test_plan_milp_starts_from_the_polished_warm_start(scenario, cold, costlier,
 
 
 def _solution(model, values):
-    from planners.milp_model import MilpSolution
+    from planners.milp.model import MilpSolution
 
     return MilpSolution(status=PlanStatus.FEASIBLE, model_status="warm start", values=values,
                         objective=float(model.arrays.col_cost @ values), mip_gap=None,
@@ -293,7 +293,7 @@ def _solution(model, values):
 
 
 def test_the_mpc_seed_is_its_closed_loop_inputs():
-    from planners.milp import _seed
+    from planners.milp.planner import _seed
 
     sc = dataclasses.replace(load_scenario("go-to-goal"),
                              spec="alw(not(X(1:2,t) in obstacle)) and ev_[6,8](X(1:2,t) in goal)")
@@ -305,15 +305,15 @@ def test_the_mpc_seed_is_its_closed_loop_inputs():
 
 
 def test_an_mpc_run_shorter_than_the_horizon_is_padded_with_zeros(scenario, monkeypatch):
-    import planners.mpc
-    from planners.milp import _seed
+    import planners.mpc.loop
+    from planners.milp.planner import _seed
 
     class ShortRun:
         inputs = np.full((7, 2), 0.1)
         spec_rho = 0.3
         status = PlanStatus.OPTIMAL  # any member with a name
 
-    monkeypatch.setattr(planners.mpc, "run_mpc", lambda sc, **kwargs: ShortRun())
+    monkeypatch.setattr(planners.mpc.loop, "run_mpc", lambda sc, **kwargs: ShortRun())
     inputs, seed = _seed(scenario, "mpc")
     assert inputs.shape == (scenario.horizon, 2)
     np.testing.assert_array_equal(inputs[:7], 0.1)

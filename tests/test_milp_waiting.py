@@ -1,4 +1,4 @@
-"""Waiting dominance (`planners.milp_waiting`): when it applies, and that it keeps the optimum.
+"""Waiting dominance (`planners.milp.waiting`): when it applies, and that it keeps the optimum.
 
 From rest, a min-input plan may wait at x0 for free, so a reach-avoid goal ``F[a,b] gamma``
 may be required at ``b`` alone. The tests check the conditions one by one (each failing one
@@ -14,15 +14,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from planners.commands.plan import summary_table
-from planners.dynamics import rollout
-from planners.milp import plan_milp
-from planners.milp import read_coordinates
-from planners.milp_waiting import waiting_reduction
-from planners.scenario import load_scenario
-from stljax.formula import Eventually
-from stljax.formula import nnf
-from stljax.robustness import robustness
+from planners.cli.commands.plan import summary_table
+from planners.milp.planner import plan_milp
+from planners.milp.planner import read_coordinates
+from planners.milp.waiting import waiting_reduction
+from planners.models.dynamics import rollout
+from planners.scenarios.scenario import load_scenario
+from stljax.kernels.robustness import robustness
+from stljax.language.formula import Eventually
+from stljax.language.formula import nnf
 
 GO_TO_GOAL_40 = "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)"
 

@@ -1,4 +1,4 @@
-"""Closed-loop runs of the receding-horizon MPC (`planners.mpc`) on the paper's scenarios.
+"""Closed-loop runs of the receding-horizon MPC (`planners.mpc.loop`) on the paper's scenarios.
 
 Every run is re-checked here with the exact kernels on regions rebuilt from the scenario, not
 through the MPC's own split of the specification.
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from helpers import double_integrator_toml
 
-from planners.mpc import run_mpc
-from planners.mpc_result import MpcStatus
-from planners.scenario import Scenario
-from planners.scenario import load_scenario
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
+from planners.mpc.loop import run_mpc
+from planners.mpc.result import MpcStatus
+from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import load_scenario
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
 
 TOL = 1e-6
 

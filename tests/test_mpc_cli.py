@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from helpers import double_integrator_toml
 
-from planners.cli import main
-from planners.mpc import run_mpc
-from planners.plot_mpc import plot_mpc
-from planners.scenario import Scenario
+from planners.cli.main import main
+from planners.mpc.loop import run_mpc
+from planners.plots.mpc import plot_mpc
+from planners.scenarios.scenario import Scenario
 
 IMPOSSIBLE = double_integrator_toml(
     "impossible-window", "alw(not(X(1:2,t) in obstacle)) and ev_[1,2](X(1:2,t) in goal)")

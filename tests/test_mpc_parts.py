@@ -9,29 +9,29 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-import planners.milp_model
-from planners.dynamics import double_integrator_2d
+import planners.milp.model
 from planners.errors import ScenarioError
-from planners.mpc import run_mpc
-from planners.mpc_check import TraceChecker
-from planners.mpc_guide import VisibilityGuide
-from planners.mpc_guide import segment_hits
-from planners.mpc_lazy import Instances
-from planners.mpc_lazy import LazySet
-from planners.mpc_model import ReachableBounds
-from planners.mpc_model import build_window_model
-from planners.mpc_presolve import FacePresolve
-from planners.mpc_spec import MpcSpecError
-from planners.mpc_spec import split_spec
-from planners.mpc_strategy import obstacle_polytope
-from planners.mpc_strategy import region_centre
-from planners.mpc_strategy import region_predicates
-from planners.scenario import Scenario
-from planners.scenario import load_scenario
-from stljax.parser import parse
-from stljax.regions import Polytope
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
+from planners.models.dynamics import double_integrator_2d
+from planners.mpc.check import TraceChecker
+from planners.mpc.guide import VisibilityGuide
+from planners.mpc.guide import segment_hits
+from planners.mpc.lazy import Instances
+from planners.mpc.lazy import LazySet
+from planners.mpc.loop import run_mpc
+from planners.mpc.model import ReachableBounds
+from planners.mpc.model import build_window_model
+from planners.mpc.presolve import FacePresolve
+from planners.mpc.spec import MpcSpecError
+from planners.mpc.spec import split_spec
+from planners.mpc.strategy import obstacle_polytope
+from planners.mpc.strategy import region_centre
+from planners.mpc.strategy import region_predicates
+from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import load_scenario
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.parser import parse
+from stljax.language.regions import Polytope
 
 SIGNALS = ("x", "y", "vx", "vy")
 REGIONS = {
@@ -229,13 +229,13 @@ def test_trace_checker_matches_the_public_kernels(seed):
 
 def test_model_is_built_once_per_run(monkeypatch):
     built = []
-    original = planners.milp_model.MilpModel.__init__
+    original = planners.milp.model.MilpModel.__init__
 
     def counting(self, *args, **kwargs):
         built.append(1)
         original(self, *args, **kwargs)
 
-    monkeypatch.setattr(planners.milp_model.MilpModel, "__init__", counting)
+    monkeypatch.setattr(planners.milp.model.MilpModel, "__init__", counting)
     scenario = load_scenario("go-to-goal")
     result = run_mpc(scenario, threads=1, max_time=15.0)
     assert result.success and result.n_steps == 150

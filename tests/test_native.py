@@ -1,4 +1,5 @@
-"""The CPU engines (`stljax.native`, `stljax.fused`) against the JAX kernels, and the native
+"""The CPU engines (`stljax.kernels.native`, `stljax.kernels.fused`) against the JAX kernels, and
+the native
 engine's selection.
 
 `test_robustness.py` runs every reference test under every engine; here the CPU engines are
@@ -24,21 +25,21 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax import native
-from stljax import program
 from stljax.errors import SignalError
-from stljax.evaluation import build_plan
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.horizon import horizon
-from stljax.regions import Polytope
-from stljax.robustness import AUTO_NATIVE_MIN_STEPS
-from stljax.robustness import ENGINES
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
+from stljax.kernels import native
+from stljax.kernels import program
+from stljax.kernels.evaluation import build_plan
+from stljax.kernels.robustness import AUTO_NATIVE_MIN_STEPS
+from stljax.kernels.robustness import ENGINES
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.language.horizon import horizon
+from stljax.language.regions import Polytope
 
 
 def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicate:

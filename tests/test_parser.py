@@ -1,4 +1,5 @@
-"""Tests of `stljax.parser` (and `stljax.lexer`): both syntaxes, round trips, every error."""
+"""Tests of `stljax.language.parser` (and `stljax.language.lexer`): both syntaxes, round trips,
+every error."""
 
 from __future__ import annotations
 
@@ -11,24 +12,24 @@ from helpers import formulas
 from hypothesis import given
 from hypothesis import settings
 
-import stljax.lexer
-import stljax.parser
+import stljax.language.lexer
+import stljax.language.parser
 from stljax.errors import ParseError
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.formula import FalseF
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Or
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import Until
-from stljax.lexer import tokenize
-from stljax.parser import parse
-from stljax.printing import to_string
-from stljax.regions import Polytope
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.language.formula import FalseF
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Or
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import Until
+from stljax.language.lexer import tokenize
+from stljax.language.parser import parse
+from stljax.language.printing import to_string
+from stljax.language.regions import Polytope
 
 SIGNALS = ["x", "y", "vx", "vy"]
 OBSTACLE_XS, OBSTACLE_YS = [-0.2, 0.2, 0.2, -0.2], [-0.3, -0.3, 0.1, 0.1]
@@ -589,13 +590,13 @@ def test_tokens_positions_and_values():
 
 
 def test_doctests_of_the_parser_modules():
-    for module in (stljax.lexer, stljax.parser):
+    for module in (stljax.language.lexer, stljax.language.parser):
         result = doctest.testmod(module)
         assert result.failed == 0 and result.attempted > 0, module.__name__
 
 
 def test_every_reserved_word_is_rejected_as_a_name():
-    words = sorted(w for w in stljax.parser.RESERVED_WORDS if w.isidentifier())
+    words = sorted(w for w in stljax.language.parser.RESERVED_WORDS if w.isidentifier())
     assert {"G", "F", "U", "R", "alw_", "ev_", "in", "inf", "true", "not"} <= set(words)
     for word in words:
         with pytest.raises(ValueError, match=re.escape(f"'{word}' is a reserved word")):

@@ -1,4 +1,5 @@
-"""Tests of `stljax.regions`: constructors, degenerate inputs, geometry, induced formulas."""
+"""Tests of `stljax.language.regions`: constructors, degenerate inputs, geometry, induced
+formulas."""
 
 from __future__ import annotations
 
@@ -11,14 +12,14 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-import stljax.regions
+import stljax.language.regions
 from stljax.errors import RegionError
-from stljax.formula import And
-from stljax.formula import Not
-from stljax.formula import Predicate
-from stljax.regions import Polytope
-from stljax.regions import inside
-from stljax.regions import outside
+from stljax.language.formula import And
+from stljax.language.formula import Not
+from stljax.language.formula import Predicate
+from stljax.language.regions import Polytope
+from stljax.language.regions import inside
+from stljax.language.regions import outside
 
 UNIT = Polytope.from_box([0.0, 0.0], [1.0, 1.0], name="unit")
 
@@ -337,5 +338,5 @@ def test_equality_ignores_the_name():
 
 
 def test_doctests_of_the_regions_module():
-    result = doctest.testmod(stljax.regions)
+    result = doctest.testmod(stljax.language.regions)
     assert result.failed == 0 and result.attempted > 0

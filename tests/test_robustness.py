@@ -26,22 +26,22 @@ from hypothesis import settings
 from hypothesis import strategies as st
 
 from stljax.errors import SignalError
-from stljax.formula import FalseF
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.horizon import horizon
-from stljax.regions import Polytope
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import FalseF
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.language.horizon import horizon
+from stljax.language.regions import Polytope
 
 # The package exports the function `robustness` under the module's name, so fetch the module.
-robustness_module = importlib.import_module("stljax.robustness")
+robustness_module = importlib.import_module("stljax.kernels.robustness")
 
 INF = math.inf
 

@@ -20,16 +20,16 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax.formula import Predicate
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.horizon import horizon
-from stljax.parser import parse
-from stljax.robustness import robustness
-from stljax.robustness import robustness_fn
-from stljax.robustness import robustness_trace
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_fn
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Predicate
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.horizon import horizon
+from stljax.language.parser import parse
 
-robustness_module = importlib.import_module("stljax.robustness")
+robustness_module = importlib.import_module("stljax.kernels.robustness")
 
 ENGINES = ("auto", "jax", "native", "fused")
 

@@ -16,13 +16,13 @@ from hypothesis import settings
 from hypothesis import strategies as st
 
 from stljax.errors import SignalError
-from stljax.formula import Predicate
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.horizon import horizon
-from stljax.robustness import robustness
-from stljax.robustness import robustness_fn
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_fn
+from stljax.language.formula import Predicate
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.language.horizon import horizon
 
 
 def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicate:

@@ -7,13 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from planners.cli import main
+from planners.cli.main import main
 from planners.errors import ScenarioError
-from planners.scenario import PlannerOptions
-from planners.scenario import Scenario
-from planners.scenario import builtin_scenarios
-from planners.scenario import load_scenario
-from stljax.horizon import horizon
+from planners.scenarios.scenario import PlannerOptions
+from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import builtin_scenarios
+from planners.scenarios.scenario import load_scenario
+from stljax.language.horizon import horizon
 
 BUILTINS = ("door-puzzle", "either-or", "go-to-goal", "multi-target", "multi-waypoint",
             "narrow-passage", "random-multitarget", "reach-avoid", "stepping-stones")

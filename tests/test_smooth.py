@@ -1,4 +1,5 @@
-"""stljax.smooth: golden values, error bound vs exact (random formulas), soundness, convergence,
+"""stljax.smooth.robustness: golden values, error bound vs exact (random formulas), soundness,
+convergence,
 shapes, options and errors."""
 
 from __future__ import annotations
@@ -13,28 +14,28 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax import smooth
-from stljax import smooth_windows as sw
-from stljax import windows
 from stljax.errors import SignalError
-from stljax.formula import Always
-from stljax.formula import Eventually
-from stljax.formula import FalseF
-from stljax.formula import Not
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import Until
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.horizon import horizon
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
-from stljax.smooth import smooth_robustness
-from stljax.smooth import smooth_robustness_fn
-from stljax.smooth import smooth_robustness_trace
-from stljax.smooth_bound import smooth_error_bound
+from stljax.kernels import windows
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Always
+from stljax.language.formula import Eventually
+from stljax.language.formula import FalseF
+from stljax.language.formula import Not
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import Until
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.language.horizon import horizon
+from stljax.smooth import robustness as smooth
+from stljax.smooth import windows as sw
+from stljax.smooth.bound import smooth_error_bound
+from stljax.smooth.robustness import smooth_robustness
+from stljax.smooth.robustness import smooth_robustness_fn
+from stljax.smooth.robustness import smooth_robustness_trace
 
 P0 = Predicate((0,), (1.0,), 0.5)  # s[0] >= 0.5
 P1 = Predicate((1,), (1.0,), 0.0)  # s[1] >= 0

@@ -1,4 +1,5 @@
-"""stljax.smooth gradients: against finite differences, finite at ties, under masks (padding,
+"""stljax.smooth.robustness gradients: against finite differences, finite at ties, under masks
+(padding,
 constants, empty truncated windows) and at beta = 1e4 with wide windows."""
 
 from __future__ import annotations
@@ -8,14 +9,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from stljax.formula import FalseF
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.smooth import smooth_robustness_fn
+from stljax.language.formula import FalseF
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.smooth.robustness import smooth_robustness_fn
 
 P0 = Predicate((0,), (1.0,), 0.2)
 P1 = Predicate((1,), (1.0,), -0.1)

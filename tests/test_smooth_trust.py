@@ -16,20 +16,20 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax.formula import Formula
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Predicate
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.horizon import horizon
-from stljax.parser import parse
-from stljax.robustness import robustness
-from stljax.robustness import robustness_trace
-from stljax.smooth import beta_range
-from stljax.smooth import smooth_robustness
-from stljax.smooth import smooth_robustness_fn
-from stljax.smooth import smooth_robustness_trace
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Formula
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Predicate
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.horizon import horizon
+from stljax.language.parser import parse
+from stljax.smooth.robustness import beta_range
+from stljax.smooth.robustness import smooth_robustness
+from stljax.smooth.robustness import smooth_robustness_fn
+from stljax.smooth.robustness import smooth_robustness_trace
 
 # ---------------------------------------------------------------------------------------------
 # Item 20: sound means sound in floating point

@@ -8,11 +8,11 @@ import sys
 
 import pytest
 
-import planners.commands
-import stljax.commands
-from planners.cli import main as planners_main
-from stljax.cli import main as stljax_main
-from stljax.subcommands import command_modules
+import planners.cli.commands
+import stljax.cli.commands
+from planners.cli.main import main as planners_main
+from stljax.cli.main import main as stljax_main
+from stljax.cli.subcommands import command_modules
 
 
 @pytest.mark.parametrize("main", [planners_main, stljax_main])
@@ -34,16 +34,16 @@ def test_unknown_command_exits_2(main, capsys):
 
 
 def test_every_module_is_a_command():
-    names = {m.NAME for m in command_modules(planners.commands)}
+    names = {m.NAME for m in command_modules(planners.cli.commands)}
     assert {"list", "plan", "run", "compare", "linear-vs-nonlinear"} <= names
-    assert {m.NAME for m in command_modules(stljax.commands)} == {"verify"}
+    assert {m.NAME for m in command_modules(stljax.cli.commands)} == {"verify"}
 
 
 def test_the_programs_keep_jax_kernels_in_a_cache(tmp_path):
     # in a subprocess: the setting is global to JAX (the test session keeps it off)
     code = (
         "import sys, jax\n"
-        "from stljax.subcommands import use_jax_cache\n"
+        "from stljax.cli.subcommands import use_jax_cache\n"
         "path = use_jax_cache()\n"
         "print(path, jax.config.jax_compilation_cache_dir,"
         " jax.config.jax_persistent_cache_min_compile_time_secs)\n"
@@ -56,7 +56,7 @@ def test_the_programs_keep_jax_kernels_in_a_cache(tmp_path):
 
 
 def test_the_jax_cache_can_be_off_or_unwritable(tmp_path, monkeypatch):
-    from stljax.subcommands import use_jax_cache
+    from stljax.cli.subcommands import use_jax_cache
 
     monkeypatch.setenv("STLKIT_JAX_CACHE_DIR", "off")
     assert use_jax_cache() is None

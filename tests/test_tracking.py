@@ -9,22 +9,22 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from planners.cli import main
-from planners.dynamics import ModelError
-from planners.dynamics import double_integrator_2d
-from planners.dynamics import rollout
-from planners.plot_tracking import plot_linear_vs_nonlinear
-from planners.tracking import PathDeviation
-from planners.tracking import TrackingSetup
-from planners.tracking import compare_linear_nonlinear
-from planners.tracking import reference_trajectory
-from planners.tracking_mpc import LinearTrackingMPC
-from planners.tracking_mpc import NonlinearTrackingMPC
-from planners.tracking_mpc import TrackingError
-from planners.tracking_mpc import _nmpc_evaluate
-from planners.tracking_mpc import _openblas_thread_setters
-from planners.tracking_mpc import _single_threaded_blas
-from planners.unicycle import Unicycle
+from planners.cli.main import main
+from planners.models.dynamics import ModelError
+from planners.models.dynamics import double_integrator_2d
+from planners.models.dynamics import rollout
+from planners.models.unicycle import Unicycle
+from planners.plots.tracking import plot_linear_vs_nonlinear
+from planners.tracking.controllers import LinearTrackingMPC
+from planners.tracking.controllers import NonlinearTrackingMPC
+from planners.tracking.controllers import TrackingError
+from planners.tracking.controllers import _nmpc_evaluate
+from planners.tracking.controllers import _openblas_thread_setters
+from planners.tracking.controllers import _single_threaded_blas
+from planners.tracking.study import PathDeviation
+from planners.tracking.study import TrackingSetup
+from planners.tracking.study import compare_linear_nonlinear
+from planners.tracking.study import reference_trajectory
 
 SHORT = TrackingSetup(
     waypoints=((-0.5, -0.5), (-0.1, -0.2), (0.3, -0.5)), horizon=8, speed=0.15, settle_steps=10

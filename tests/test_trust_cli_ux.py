@@ -18,19 +18,19 @@ from helpers import double_integrator_toml
 from matplotlib.figure import Figure
 
 from planners import progress
-from planners.cli import main as planners_main
-from planners.milp import build_model
-from planners.mpc import run_mpc
+from planners.cli.main import main as planners_main
+from planners.milp.planner import build_model
+from planners.mpc.loop import run_mpc
 from planners.plan import PlanStatus
-from planners.plot import movable_label
-from planners.plot import place_labels
-from planners.plot import plot_plan
-from planners.plot import point_candidates
-from planners.plot_compare import plot_comparison
-from planners.plot_mpc import plot_mpc
-from planners.scenario import Scenario
-from planners.scenario import load_scenario
-from stljax.cli import main as stljax_main
+from planners.plots.compare import plot_comparison
+from planners.plots.mpc import plot_mpc
+from planners.plots.scene import movable_label
+from planners.plots.scene import place_labels
+from planners.plots.scene import plot_plan
+from planners.plots.scene import point_candidates
+from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import load_scenario
+from stljax.cli.main import main as stljax_main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -245,7 +245,7 @@ def test_exit_code_130_on_a_keyboard_interrupt(monkeypatch, capsys):
     def stop(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("planners.commands.list.run", stop)
+    monkeypatch.setattr("planners.cli.commands.list.run", stop)
     assert planners_main(["list"]) == 130
     assert capsys.readouterr().err == "planners: interrupted\n"
 

@@ -1,13 +1,14 @@
 """Wrong answers found by differential testing (issue 18, items 16-19), one test per defect.
 
-* Buffer reads: with `stljax.native.nan_filled_buffers` every work buffer of both CPU engines
+* Buffer reads: with `stljax.kernels.native.nan_filled_buffers` every work buffer of both CPU
+engines
   is NaN before each trajectory, so a read of a sample that no instruction wrote shows as NaN;
   random formulas on NaN-free signals must then still match the reference exactly.
 * Truncated semantics: an empty window reads nothing (the identity), not even the left operand
   an until would hold over it.
 * One evaluation order: every engine (and `robustness_fn` under a caller's jit) gives the same
   bits on the same input, whatever the batch: no fused multiply-add, and XLA:CPU's flush of
-  subnormals to zero in the CPU engines too (`stljax.robustness`, module doc).
+  subnormals to zero in the CPU engines too (`stljax.kernels.robustness`, module doc).
 """
 
 from __future__ import annotations
@@ -28,16 +29,16 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax import native
 from stljax import parse
-from stljax.formula import Formula
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import Until
-from stljax.horizon import horizon
-from stljax.robustness import robustness
-from stljax.robustness import robustness_fn
-from stljax.robustness import robustness_trace
+from stljax.kernels import native
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_fn
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Formula
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import Until
+from stljax.language.horizon import horizon
 
 INF = math.inf
 CPU_ENGINES = ("native", "fused")

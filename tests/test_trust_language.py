@@ -11,21 +11,21 @@ from hypothesis import settings
 from hypothesis import strategies as st
 
 from stljax.errors import SignalError
-from stljax.formula import Always
-from stljax.formula import Predicate
-from stljax.formula import SpecContext
-from stljax.formula import always
-from stljax.formula import nnf
-from stljax.formula import spec_context
-from stljax.parser import parse
-from stljax.printing import to_string
-from stljax.regions import Polytope
-from stljax.robustness import robustness
-from stljax.robustness import robustness_fn
-from stljax.robustness import robustness_trace
-from stljax.smooth import smooth_robustness
-from stljax.smooth import smooth_robustness_fn
-from stljax.smooth import smooth_robustness_trace
+from stljax.kernels.robustness import robustness
+from stljax.kernels.robustness import robustness_fn
+from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Always
+from stljax.language.formula import Predicate
+from stljax.language.formula import SpecContext
+from stljax.language.formula import always
+from stljax.language.formula import nnf
+from stljax.language.formula import spec_context
+from stljax.language.parser import parse
+from stljax.language.printing import to_string
+from stljax.language.regions import Polytope
+from stljax.smooth.robustness import smooth_robustness
+from stljax.smooth.robustness import smooth_robustness_fn
+from stljax.smooth.robustness import smooth_robustness_trace
 
 GOAL = Polytope.from_box([0.5, 0.5], [0.9, 0.9], name="goal")
 
@@ -173,7 +173,7 @@ def test_verify_api_applies_the_declared_channel_rule():
     import numpy as np
 
     from stljax import parse
-    from stljax.verify import verify
+    from stljax.verification.pipeline import verify
 
     spec = parse("G(x >= 0)", signals=["x", "y"])
     result = verify(spec, np.ones((2, 5, 3), np.float32))
@@ -185,8 +185,8 @@ def test_verify_api_applies_the_declared_channel_rule():
 
 def test_mpc_window_message_for_a_spec_in_seconds_says_seconds():
     """The MPC's 'window starts after the run' message mixed seconds (the spec) and steps."""
-    from planners.mpc_spec import MpcSpecError
-    from planners.mpc_spec import split_spec
+    from planners.mpc.spec import MpcSpecError
+    from planners.mpc.spec import split_spec
     from stljax import parse
 
     spec = parse("F[15,16](x >= 1)", signals=["x", "y"], dt=0.1)
@@ -200,8 +200,8 @@ def test_smooth_float64_input_is_computed_in_float64():
     import jax
 
     from stljax import parse
-    from stljax.smooth import smooth_robustness
-    from stljax.smooth import smooth_robustness_trace
+    from stljax.smooth.robustness import smooth_robustness
+    from stljax.smooth.robustness import smooth_robustness_trace
 
     spec = parse("G(x >= 5000000)", signals=["x"])
     signal = np.full((1, 10, 1), 5000000.3)

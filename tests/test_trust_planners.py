@@ -14,17 +14,17 @@ import numpy as np
 import pytest
 from helpers import double_integrator_toml
 
-from planners.cli import main
+from planners.cli.main import main
 from planners.compare import _checks
 from planners.compare import compare_planners
 from planners.compare import comparison_summary
-from planners.gradient import GradientOptions
-from planners.mpc import run_mpc
-from planners.mpc_result import MpcStatus
+from planners.gradient.planner import GradientOptions
+from planners.mpc.loop import run_mpc
+from planners.mpc.result import MpcStatus
 from planners.plan import RHO_TOLERANCE
 from planners.plan import PlanStatus
 from planners.plan import meets_requirement
-from planners.scenario import load_scenario
+from planners.scenarios.scenario import load_scenario
 
 
 def test_one_tolerance_decides_met():
@@ -84,7 +84,7 @@ def _no_solve(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("solved before the options were checked")
 
-    monkeypatch.setattr("planners.milp.plan_milp", refuse)
+    monkeypatch.setattr("planners.milp.planner.plan_milp", refuse)
 
 
 def _one_line_exit_2(code, capsys, message):
@@ -111,7 +111,7 @@ def test_run_and_compare_check_out_before_solving(tmp_path, monkeypatch, capsys)
     def refuse(*args, **kwargs):
         raise AssertionError("solved before the options were checked")
 
-    monkeypatch.setattr("planners.mpc.run_mpc", refuse)
+    monkeypatch.setattr("planners.mpc.loop.run_mpc", refuse)
     monkeypatch.setattr("planners.compare.compare_planners", refuse)
     bad = str(tmp_path / "fig.xyz")
     _one_line_exit_2(main(["run", "reach-avoid", "--out", bad]), capsys, "'.xyz'")
@@ -150,14 +150,14 @@ def test_plan_tighten_where_it_cannot_apply_is_refused(argv, why, monkeypatch, c
 
 
 def test_plan_tighten_that_did_nothing_says_so(monkeypatch, capsys):
-    import planners.milp
+    import planners.milp.planner
 
-    real = planners.milp.plan_milp
+    real = planners.milp.planner.plan_milp
 
     def missed(scenario, **kwargs):  # as when the warm start misses the spec: no rounds
         return real(scenario, **dict(kwargs, warm_start=None, tighten=False))
 
-    monkeypatch.setattr(planners.milp, "plan_milp", missed)
+    monkeypatch.setattr(planners.milp.planner, "plan_milp", missed)
     code = main(["plan", "reach-avoid", "--objective", "min-input", "--tighten",
                  "--warm-start", "mpc"])
     captured = capsys.readouterr()
@@ -186,12 +186,12 @@ def test_plan_verdict_row_and_exit_code_agree_at_the_tolerance(capsys):
 def test_infeasible_message_says_best_found_when_the_search_stopped(far_goal, monkeypatch):
     import dataclasses
 
-    import planners.milp
+    import planners.milp.planner
     from planners.errors import InfeasibleSpecError
     from planners.plan import PlanStatus
-    from planners.scenario import Scenario
+    from planners.scenarios.scenario import Scenario
 
-    real = planners.milp.plan_milp
+    real = planners.milp.planner.plan_milp
 
     def time_limited(scenario, **kwargs):  # the diagnosis's max-rho search at its time limit
         plan = real(scenario, **kwargs)
@@ -199,7 +199,7 @@ def test_infeasible_message_says_best_found_when_the_search_stopped(far_goal, mo
             plan = dataclasses.replace(plan, status=PlanStatus.TIME_LIMIT)
         return plan
 
-    monkeypatch.setattr(planners.milp, "plan_milp", time_limited)
+    monkeypatch.setattr(planners.milp.planner, "plan_milp", time_limited)
     scenario = Scenario.from_toml(FAR_GOAL, source="far-goal")
     with pytest.raises(InfeasibleSpecError, match=r"the best robustness found \(the search "
                        r"for a better one stopped at the time limit, not proven the best\) is "
@@ -259,19 +259,19 @@ def test_compare_table_words_follow_the_status(comparison):
 def test_gradient_stop_when_certified_needs_the_exact_rho(monkeypatch):
     # The sound smooth rho may exceed the exact one by a rounding error: an early stop that
     # the exact kernels do not confirm must not end the round, nor be called certified.
-    import planners.gradient
+    import planners.gradient.planner
 
-    real = planners.gradient.rate_candidates
+    real = planners.gradient.planner.rate_candidates
 
     def exact_disagrees(problem, result):
         pool = real(problem, result)
         pool.exact = pool.exact - 100.0
         return pool
 
-    monkeypatch.setattr(planners.gradient, "rate_candidates", exact_disagrees)
+    monkeypatch.setattr(planners.gradient.planner, "rate_candidates", exact_disagrees)
     options = GradientOptions(restarts=32, iterations=600, check_every=10, hops=0,
                               stop_when_certified=True)
-    plan = planners.gradient.plan_gradient(load_scenario("reach-avoid"), options=options)
+    plan = planners.gradient.planner.plan_gradient(load_scenario("reach-avoid"), options=options)
     assert not plan.info["stopped_early"]
     assert plan.info["iterations"] >= 600  # the whole schedule ran
     assert plan.exact_rho < 0 and not plan.satisfied
@@ -279,7 +279,7 @@ def test_gradient_stop_when_certified_needs_the_exact_rho(monkeypatch):
 
 
 def test_gradient_certified_is_exact_rho_positive():
-    from planners.gradient import certified
+    from planners.gradient.planner import certified
 
     assert not certified(0.0, None) and not certified(-1e-9, None) and certified(1e-9, None)
     assert not certified(0.1, 0.2) and certified(0.2, 0.2)

@@ -18,13 +18,13 @@ import jax
 import numpy as np
 import pytest
 
-from stljax.cli import main
-from stljax.diagnostics import critical
+from stljax.cli.main import main
 from stljax.errors import TrajectoryFileError
-from stljax.parser import parse
-from stljax.results import Status
-from stljax.trajectory_files import read_csv
-from stljax.verify import verify
+from stljax.language.parser import parse
+from stljax.verification.diagnostics import critical
+from stljax.verification.pipeline import verify
+from stljax.verification.results import Status
+from stljax.verification.trajectory_files import read_csv
 
 BIG = 5000000.3  # UTM-sized: float32 rounds it to 5000000.5
 
@@ -49,7 +49,7 @@ def _cli(*argv, cwd=None):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run(
-        [sys.executable, "-m", "stljax.cli", "verify", *map(str, argv)],
+        [sys.executable, "-m", "stljax.cli.main", "verify", *map(str, argv)],
         capture_output=True, text=True, env=env, cwd=cwd, timeout=300,
     )
 
@@ -444,9 +444,9 @@ def test_messages_show_plain_numbers_not_numpy_reprs(tmp_path):
 def test_chunk_help_is_derived_from_default_chunk_bytes(capsys, monkeypatch):
     import importlib
 
-    from stljax.commands import verify as command
+    from stljax.cli.commands import verify as command
 
-    module = importlib.import_module("stljax.verify")  # stljax.verify is also the function
+    module = importlib.import_module("stljax.verification.pipeline")
 
     def help_text() -> str:
         import argparse

@@ -12,15 +12,15 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from planners.dynamics import ModelError
-from planners.dynamics import double_integrator_2d
-from planners.unicycle import V_MIN
-from planners.unicycle import Unicycle
-from planners.unicycle import feedback_linearization
-from planners.unicycle import linearization_rates
-from planners.unicycle import unicycle_derivative
-from planners.unicycle import unicycle_step
-from planners.unicycle import unicycle_to_double_integrator
+from planners.models.dynamics import ModelError
+from planners.models.dynamics import double_integrator_2d
+from planners.models.unicycle import V_MIN
+from planners.models.unicycle import Unicycle
+from planners.models.unicycle import feedback_linearization
+from planners.models.unicycle import linearization_rates
+from planners.models.unicycle import unicycle_derivative
+from planners.models.unicycle import unicycle_step
+from planners.models.unicycle import unicycle_to_double_integrator
 
 
 def _circle(pose0: np.ndarray, v: float, omega: float, t: float) -> np.ndarray:

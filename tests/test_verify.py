@@ -6,19 +6,19 @@ import jax
 import numpy as np
 import pytest
 
-from stljax.diagnostics import critical_predicates
-from stljax.formula import Always
-from stljax.formula import Eventually
-from stljax.formula import Predicate
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.formula import until
-from stljax.results import Invalid
-from stljax.results import Status
-from stljax.robustness import robustness
-from stljax.trajectories import ListSource
-from stljax.verify import _chunk_kernel
-from stljax.verify import verify
+from stljax.kernels.robustness import robustness
+from stljax.language.formula import Always
+from stljax.language.formula import Eventually
+from stljax.language.formula import Predicate
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.language.formula import until
+from stljax.verification.diagnostics import critical_predicates
+from stljax.verification.pipeline import _chunk_kernel
+from stljax.verification.pipeline import verify
+from stljax.verification.results import Invalid
+from stljax.verification.results import Status
+from stljax.verification.trajectories import ListSource
 
 S0 = Predicate((0,), (1.0,), 0.0)  # s[0] >= 0
 S1 = Predicate((1,), (1.0,), 1.0)  # s[1] >= 1
@@ -164,8 +164,8 @@ def test_ragged_list_gives_the_same_results_as_one_call_per_trajectory(spec):
 
 
 def test_ragged_bounded_spec_uses_one_group_whatever_the_lengths():
-    from stljax.verify import _Placement
-    from stljax.verify import _Plan
+    from stljax.verification.pipeline import _Placement
+    from stljax.verification.pipeline import _Plan
 
     rng = np.random.default_rng(0)
     items = _random_ragged(rng, 30, [3, 5, 8, 13])
@@ -242,7 +242,7 @@ def test_padding_of_the_last_chunk_keeps_the_number_of_compilations_small():
 
 
 def test_constant_spec_has_no_critical_predicate():
-    from stljax.formula import TrueF
+    from stljax.language.formula import TrueF
 
     result = verify(always(TrueF(), 0, 2) | S0, GOLDEN)
     assert np.isposinf(result.robustness).all()

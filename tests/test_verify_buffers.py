@@ -1,16 +1,17 @@
-"""`stljax.trajectories.ArraySource`: blocks JAX cannot use in place are copied into reused,
+"""`stljax.verification.trajectories.ArraySource`: blocks JAX cannot use in place are copied into
+reused,
 aligned buffers, handed back by ``release``; results do not depend on the input's alignment."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from stljax.formula import Always
-from stljax.formula import Eventually
-from stljax.formula import Predicate
-from stljax.trajectories import ALIGNMENT
-from stljax.trajectories import ArraySource
-from stljax.verify import verify
+from stljax.language.formula import Always
+from stljax.language.formula import Eventually
+from stljax.language.formula import Predicate
+from stljax.verification.pipeline import verify
+from stljax.verification.trajectories import ALIGNMENT
+from stljax.verification.trajectories import ArraySource
 
 
 def _misaligned(shape, dtype=np.float32) -> np.ndarray:

@@ -12,16 +12,16 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax.diagnostics import critical_predicates
-from stljax.formula import Always
-from stljax.formula import Eventually
-from stljax.formula import Not
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import Until
-from stljax.horizon import horizon
-from stljax.results import Status
-from stljax.verify import verify
+from stljax.language.formula import Always
+from stljax.language.formula import Eventually
+from stljax.language.formula import Not
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import Until
+from stljax.language.horizon import horizon
+from stljax.verification.diagnostics import critical_predicates
+from stljax.verification.pipeline import verify
+from stljax.verification.results import Status
 
 UNTIL_CONVENTIONS = ("inclusive", "strict")
 
@@ -93,7 +93,7 @@ def test_binary_and_nested_operators(formula, until):
 
 
 def test_critical_function_matches_verify():
-    from stljax.diagnostics import critical
+    from stljax.verification.diagnostics import critical
 
     formula = Always(Eventually(Predicate((0, 1), (1.0, -2.0), 0.1), 0, 2), 1, None)
     signals = np.random.default_rng(3).normal(size=(9, 8, 2))
@@ -105,8 +105,8 @@ def test_critical_function_matches_verify():
 
 
 def test_critical_function_rejects_bad_signals():
-    from stljax.diagnostics import critical
     from stljax.errors import SignalError
+    from stljax.verification.diagnostics import critical
 
     formula = Eventually(Predicate((1,), (1.0,), 0.0), 0, 3)
     with pytest.raises(SignalError, match=r"shape \(B, T, n\) with n >= 2"):
@@ -121,8 +121,8 @@ def test_critical_function_rejects_bad_signals():
 def test_window_whose_extreme_is_the_identity_is_not_left(until):
     # (false U[1,inf] p): every value in the window is -inf, like the masked times before it;
     # the chain must stay in the window and end at the constant, not at p before the window.
-    from stljax.formula import FalseF
-    from stljax.formula import TrueF
+    from stljax.language.formula import FalseF
+    from stljax.language.formula import TrueF
 
     formula = Until(Not(Not(Not(TrueF()))), Predicate((0,), (1.0,), 0.0), 1, None)
     signals = np.random.default_rng(0).normal(size=(6, 3, 1))
@@ -138,7 +138,7 @@ def test_window_whose_extreme_is_the_identity_is_not_left(until):
 def test_two_level_arg_extreme_is_the_first_arg_min(length, smallest):
     import jax.numpy as jnp
 
-    from stljax.diagnostics import _arg_extreme
+    from stljax.verification.diagnostics import _arg_extreme
 
     rng = np.random.default_rng(length)
     x = np.round(rng.normal(size=(40, length)), 1)  # many ties

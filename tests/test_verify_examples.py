@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stljax.examples import GO_TO_GOAL_SPEC
-from stljax.examples import X0
-from stljax.examples import go_to_goal
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.results import Status
-from stljax.verify import verify
+from stljax.language.examples import GO_TO_GOAL_SPEC
+from stljax.language.examples import X0
+from stljax.language.examples import go_to_goal
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.verification.pipeline import verify
+from stljax.verification.results import Status
 
 
 @pytest.fixture(scope="module")

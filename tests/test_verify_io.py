@@ -11,16 +11,16 @@ import textwrap
 import numpy as np
 import pytest
 
-from stljax.formula import Predicate
-from stljax.formula import always
-from stljax.formula import eventually
-from stljax.trajectories import ArraySource
-from stljax.trajectories import TrajectoryFileError
-from stljax.trajectories import _underlying_mmap
-from stljax.trajectory_files import NpzSource
-from stljax.trajectory_files import open_trajectories
-from stljax.trajectory_files import read_csv
-from stljax.verify import verify
+from stljax.language.formula import Predicate
+from stljax.language.formula import always
+from stljax.language.formula import eventually
+from stljax.verification.pipeline import verify
+from stljax.verification.trajectories import ArraySource
+from stljax.verification.trajectories import TrajectoryFileError
+from stljax.verification.trajectories import _underlying_mmap
+from stljax.verification.trajectory_files import NpzSource
+from stljax.verification.trajectory_files import open_trajectories
+from stljax.verification.trajectory_files import read_csv
 
 SPEC = always(Predicate((0,), (1.0,), -1.0)) & eventually(Predicate((1,), (1.0,), 0.0), 1, 3)
 
@@ -227,8 +227,8 @@ _MEMORY_PROBE = textwrap.dedent(
     """
     import json, resource, sys
     import numpy as np
-    from stljax.formula import Predicate, always, eventually
-    from stljax.verify import verify
+    from stljax.language.formula import Predicate, always, eventually
+    from stljax.verification.pipeline import verify
 
 
     def peak_kib():

@@ -13,9 +13,9 @@ _SCRIPT = textwrap.dedent(
     import json
     import jax
     import numpy as np
-    from stljax.formula import Predicate, always, eventually, until
-    from stljax.trajectories import ArraySource
-    from stljax.verify import _Plan, _chunk_kernel, verify
+    from stljax.language.formula import Predicate, always, eventually, until
+    from stljax.verification.trajectories import ArraySource
+    from stljax.verification.pipeline import _Plan, _chunk_kernel, verify
 
     assert jax.device_count() == 2, jax.devices()
     x, y = Predicate((0,), (1.0,), 0.2), Predicate((1,), (-1.0,), 0.1)

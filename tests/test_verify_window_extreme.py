@@ -1,4 +1,5 @@
-"""The one-pass diagnostics (`stljax.diagnostics.critical_at`, `stljax.window_extreme`) against
+"""The one-pass diagnostics (`stljax.verification.diagnostics.critical_at`,
+`stljax.kernels.window_extreme`) against
 the chain through the kernel's recorded traces: same robustness, time and predicate, ties
 included."""
 
@@ -14,30 +15,30 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax.diagnostics import critical_at
-from stljax.diagnostics import critical_chain
-from stljax.formula import Always
-from stljax.formula import And
-from stljax.formula import Eventually
-from stljax.formula import Implies
-from stljax.formula import Not
-from stljax.formula import Or
-from stljax.formula import Predicate
-from stljax.formula import Release
-from stljax.formula import TrueF
-from stljax.formula import Until
-from stljax.horizon import horizon
-from stljax.results import Invalid
-from stljax.results import Status
-from stljax.robustness import _evaluate
-from stljax.robustness import _predicate_arrays
-from stljax.robustness import build_plan
-from stljax.robustness import robustness
-from stljax.verify import verify
-from stljax.window_extreme import _block_size
-from stljax.window_extreme import pointwise_critical
-from stljax.window_extreme import pointwise_value
-from stljax.window_extreme import window_extreme
+from stljax.kernels.robustness import _evaluate
+from stljax.kernels.robustness import _predicate_arrays
+from stljax.kernels.robustness import build_plan
+from stljax.kernels.robustness import robustness
+from stljax.kernels.window_extreme import _block_size
+from stljax.kernels.window_extreme import pointwise_critical
+from stljax.kernels.window_extreme import pointwise_value
+from stljax.kernels.window_extreme import window_extreme
+from stljax.language.formula import Always
+from stljax.language.formula import And
+from stljax.language.formula import Eventually
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
+from stljax.language.formula import Or
+from stljax.language.formula import Predicate
+from stljax.language.formula import Release
+from stljax.language.formula import TrueF
+from stljax.language.formula import Until
+from stljax.language.horizon import horizon
+from stljax.verification.diagnostics import critical_at
+from stljax.verification.diagnostics import critical_chain
+from stljax.verification.pipeline import verify
+from stljax.verification.results import Invalid
+from stljax.verification.results import Status
 
 P0 = Predicate((0,), (1.0,), 0.0)  # s[0] >= 0
 P1 = Predicate((1,), (1.0,), 0.5)  # s[1] >= 0.5

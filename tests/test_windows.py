@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from stljax import windows
+from stljax.kernels import windows
 
 
 def _brute_until(left, right, width, strict):

@@ -1,1 +1,0 @@
-"""Sub-commands of the ``planners`` CLI, one module each (discovered by `planners.cli`)."""

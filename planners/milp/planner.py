@@ -1,0 +1,607 @@
+"""The exact planner: one mixed-integer linear program over the whole horizon, solved by HiGHS.
+
+`plan_milp` solves, for a `Scenario` with dynamics ``x_{t+1} = A x_t + B u_t``, signal
+``y_t = C x_t + D u_t``, state and input boxes and a specification phi (horizon T), either
+
+    min  sum_t ||u_t||_1        s.t.  rho(phi, y) >= rho_min            ("min-input", the
+                                                                         paper's eq. 12/15)
+    max  rho(phi, y) - lambda sum_t ||u_t||_1                           ("max-rho")
+
+through the encoding of `planners.milp.encoding.strong` (negation normal form; binaries only for
+disjunctions, eventually, until and release; per-row tight big-M; value cuts on root-level
+eventually windows), and returns a `Plan` whose robustness is recomputed with the exact kernels
+of `stljax.kernels.robustness`. The model is built in one `highspy` ``passModel`` call
+(`planners.milp.model`); `build_model` returns it for callers that re-solve with changed
+bounds (the receding-horizon MPC). Long always-conjuncts are generated lazily
+(`planners.milp.lazy`); a min-input warm start that meets the spec bounds the cost and, through
+it, the states of every step (`planners.milp.tighten`). From rest, a reach-avoid goal is
+required at the end of its window only, which keeps the optimal cost and drops the window's
+binaries (`planners.milp.waiting`).
+
+Failures are explicit: a specification that cannot be met raises `InfeasibleSpecError` naming
+the sub-formula and window that attain the best achievable robustness (found by re-solving the
+max-rho problem; "the best found" when that search stops at its time limit), or the region
+that ``rho_min`` empties (found before any solve); a solver stopped without any feasible plan
+raises `SolverError`.
+
+>>> from planners.scenarios.scenario import load_scenario
+>>> plan = plan_milp(load_scenario("reach-avoid"))          # doctest: +SKIP
+>>> plan.status.has_plan and plan.exact_rho >= plan.rho_min - 1e-6   # doctest: +SKIP
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from planners.errors import InfeasibleSpecError
+from planners.errors import InfeasibleWitness
+from planners.errors import SolverError
+from planners.milp.diagnosis import check_regions
+from planners.milp.diagnosis import witness_from_plan
+from planners.milp.lazy import LazyOptions
+from planners.milp.lazy import solve_lazy
+from planners.milp.lazy import split_lazy
+from planners.milp.model import MilpModel
+from planners.milp.model import MilpSolution
+from planners.milp.model import build_milp
+from planners.milp.tighten import solve_tightened
+from planners.milp.waiting import WaitingReduction
+from planners.milp.waiting import waiting_reduction
+from planners.plan import Plan
+from planners.plan import PlanStatus
+from planners.progress import phase
+from planners.scenarios.scenario import Scenario
+from stljax.language.formula import Formula
+from stljax.language.formula import nnf
+from stljax.language.formula import predicates
+from stljax.language.printing import to_string
+
+ENCODINGS = ("strong", "standard")
+
+# Gaps: HiGHS's defaults for the input cost; for max-rho the solver's rho must match the exact
+# robustness of its own trajectory to 1e-6, which holds once the absolute gap is below that.
+_DEFAULT_GAPS = {"min-input": (1e-4, 1e-6), "max-rho": (1e-6, 1e-7)}
+
+
+def build_model(
+    scenario: Scenario, *, objective: str | None = None, rho_min: float | None = None,
+    big_m: str | float | None = None, horizon: int | None = None,
+    input_weight: float | None = None, encoding: str = "strong", reachability: bool = True,
+    choice_cuts: bool = True, region_hull: bool = False, symmetry_breaking: bool = False,
+    cumulative_choices: bool = False, fixed_states: np.ndarray | None = None,
+    eval_times: np.ndarray | None = None,
+    truncate: bool = False, verbose: bool = False, formula_nnf: Formula | None = None,
+    requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
+    step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> MilpModel:
+    """Build (and pass to HiGHS) the MILP of a scenario without solving it.
+
+    Args:
+        scenario: the problem; its `PlannerOptions` give the defaults of the options below.
+        objective, rho_min, big_m, horizon, input_weight: override the scenario's options.
+        encoding: ``"strong"`` (ours) or ``"standard"`` (stlpy's, the benchmark baseline).
+        reachability: tighten big-M values with the states reachable from x0 per step (makes
+            the model specific to x0; use False for a model whose fixed states will change).
+        choice_cuts: value cuts on root-level eventually windows (also x0-specific).
+        region_hull: perspective (convex-hull) rows instead of big-M for region options of
+            eventually windows and disjunctions (min-input only).
+        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates (the
+            chosen face of an obstacle is the first one that holds).
+        cumulative_choices: binary running sums over the options of root-level eventually
+            windows, for branch and bound to split a window in halves (see
+            `planners.milp.encoding.strong.SpecEncoder`).
+        fixed_states: ``(k, n)`` leading states fixed (default: just ``x0``).
+        eval_times: signal indices at which the spec must hold (default ``[0]``).
+        truncate: truncated semantics at the horizon's end instead of an error.
+        verbose: HiGHS console output.
+        formula_nnf: encode this NNF formula instead of the scenario's (a part of it: the
+            base of lazy row generation, `planners.milp.lazy`).
+        requirements: further ``(NNF formula, signal indices)`` pairs (see `build_milp`).
+        step_bounds: per-step state bounds (see `build_milp`; `planners.milp.tighten`).
+    """
+    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
+                               horizon=horizon, input_weight=input_weight)
+    opts = sc.options
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+    system = sc.system
+    fixed = sc.x0[None, :] if fixed_states is None else np.atleast_2d(
+        np.asarray(fixed_states, float))
+    if fixed.shape[1] != system.n_states:
+        raise ValueError(f"fixed_states must have {system.n_states} columns, got {fixed.shape}")
+    times = np.asarray([0] if eval_times is None else eval_times, np.int64)
+    T = sc.horizon
+    if horizon is None and sc.options.horizon is None:
+        T = max(T + int(times.max()), fixed.shape[0] - 1, 1)
+    formula = nnf(sc.formula) if formula_nnf is None else formula_nnf
+    if opts.objective == "min-input":
+        check_regions(nnf(sc.formula), opts.rho_min, signals=sc.signals)
+    try:
+        return build_milp(
+            system.A, system.B, system.C, system.D, fixed, formula, T,
+            state_lower=sc.state_lower, state_upper=sc.state_upper,
+            input_lower=sc.input_lower, input_upper=sc.input_upper,
+            objective=opts.objective, rho_min=opts.rho_min, input_weight=opts.input_weight,
+            big_m=opts.big_m, reachability=reachability, encoding=encoding,
+            eval_times=times, truncate=truncate, choice_cuts=choice_cuts,
+            region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+            cumulative_choices=cumulative_choices, verbose=verbose,
+            requirements=requirements, step_bounds=step_bounds,
+        )
+    except ValueError as exc:
+        if isinstance(exc, InfeasibleSpecError):
+            raise
+        raise ValueError(f"scenario {sc.name!r}: {exc}") from None
+
+
+def plan_milp(
+    scenario: Scenario, *, objective: str | None = None, rho_min: float | None = None,
+    big_m: str | float | None = None, horizon: int | None = None,
+    time_limit: float | None = None, threads: int | None = None,
+    mip_rel_gap: float | None = None, mip_abs_gap: float | None = None,
+    input_weight: float | None = None,
+    warm_start: Plan | np.ndarray | str | None = None, encoding: str = "strong",
+    reachability: bool = True, choice_cuts: bool | None = None,
+    region_hull: bool = False, symmetry_breaking: bool = False,
+    cumulative_choices: bool = False, polish: bool = True,
+    diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = False,
+    waiting: bool = True, verbose: bool = False,
+) -> Plan:
+    """Plan open loop over the whole horizon with HiGHS (see the module docstring).
+
+    Args:
+        scenario: the problem; its `PlannerOptions` are the defaults of the options below.
+        objective: ``"min-input"`` or ``"max-rho"``.
+        rho_min: required robustness (min-input), metres for region predicates.
+        big_m: ``"tight"`` or a constant (the paper's 1e3).
+        horizon: steps (default: the spec's horizon).
+        time_limit: seconds; on expiry the best plan so far is returned (status TIME_LIMIT,
+            with its gap).
+        threads: HiGHS threads.
+        mip_rel_gap, mip_abs_gap: stopping gaps (defaults 1e-4/1e-6 for min-input, 1e-6/1e-7
+            for max-rho so that the solver's rho matches the exact one to 1e-6).
+        input_weight: lambda of the max-rho objective.
+        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution
+            after `MilpModel.polish_solution` (the best plan with its discrete choices); or
+            ``"gradient"``: plan first with the gradient planner (`planners.seeds`,
+            stopped at its first plan that meets the spec) and start from that plan; or
+            ``"mpc"``: run the receding-horizon MPC closed loop over the horizon and start
+            from its inputs (zero after it stops). The seed's seconds are in
+            ``info["warm_start"]``, not in ``solve_time``.
+        encoding: ``"strong"`` or ``"standard"`` (stlpy-style baseline).
+        reachability: per-step reachable-state bounds for big-M.
+        choice_cuts: value cuts on root-level eventually windows (one LP per option at build
+            time). None: on, except for max-rho with a warm start, where the warm start and
+            the LP bound usually settle the problem at the root and the cuts' LPs and rows
+            only cost time.
+        region_hull: perspective rows for region options (min-input).
+        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
+        cumulative_choices: binary running sums over root-level eventually windows.
+        polish: fix the binaries and re-solve the LP after the MIP (exact 0/1 binaries).
+        diagnose: on infeasibility, re-solve max-rho to name the failing sub-specification.
+        lazy: lazy row generation for root conjuncts ``G[a,b] psi`` with a branching body
+            and at least `LazyOptions.min_instances` (60) instances (`planners.milp.lazy`;
+            strong encoding): the same optimum with far fewer binaries. True for the default
+            `LazyOptions`, or options; False encodes every instance.
+        tighten: min-input with a warm start that meets the spec: use its cost as a cutoff to
+            tighten the state bounds of every step (`planners.milp.tighten`), solve the full
+            model (no lazy rows) from it, and tighten again when the incumbent improves; the
+            rounds are in ``info["tighten"]``, their LPs count in ``solve_time``. Without
+            such a warm start it does nothing. Off by default: it pays off on long horizons
+            (Go-To-Goal T = 200 from the gradient planner's plan: 4.8 s in all, gradient
+            included, against 23.5 s cold) and from a nearly optimal warm start
+            (a re-plan), but from a poor one on mid sizes the full model's rounds can take
+            longer than the lazy rows (T = 80 from an MPC plan at 3.7x the optimal cost: 17 s
+            instead of 5 s).
+        waiting: where the waiting dominance applies (from rest, invariants and one
+            eventually of a state formula: `planners.milp.waiting`), require the goal at the
+            end of its window only (the same optimum; warm starts are delayed to match);
+            ``info["waiting"]`` says so. False encodes the window as given.
+        verbose: HiGHS console output.
+
+    Returns:
+        The `Plan` (``planner="milp"``); with lazy row generation ``info["lazy"]`` holds the
+        rounds and the activated instances, and ``model_size`` is the final round's model.
+
+    Raises:
+        InfeasibleSpecError: the specification cannot be met (with ``rho >= rho_min``).
+        SolverError: HiGHS stopped without any feasible plan, or failed.
+    """
+    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
+                               horizon=horizon, input_weight=input_weight,
+                               time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap)
+    opts = sc.options
+    rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
+    seed_info = None
+    if isinstance(warm_start, str):
+        warm_start, seed_info = _seed(sc, warm_start)
+    inputs0 = None
+    if warm_start is not None:
+        inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
+    spec_nnf = nnf(sc.formula)
+    reduction = None
+    if waiting and encoding == "strong":
+        system = sc.system
+        reduction = waiting_reduction(
+            spec_nnf, objective=opts.objective, A=system.A, D=system.D, x0=sc.x0,
+            input_lower=sc.input_lower, input_upper=sc.input_upper, n_fixed=1,
+            horizon=sc.horizon)
+    if reduction is not None:
+        spec_nnf = reduction.formula
+        if inputs0 is not None:
+            threshold = float(opts.rho_min) if opts.objective == "min-input" else None
+            inputs0 = reduction.shift(inputs0, sc.system, sc.x0, threshold)
+    solve_kwargs = dict(
+        threads=opts.threads,
+        mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
+        mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
+        warm_start=inputs0, polish=polish, improve_warm_start=True,
+        options=MAX_RHO_HIGHS_OPTIONS if opts.objective == "max-rho" else None)
+    if choice_cuts is None:
+        # Max-rho from a warm start, cuts on -> off (gradient start, 1 thread): narrow-passage
+        # T = 21 0.10 -> 0.07 s, go-to-goal T = 40 0.72 -> 0.20 s, narrow-passage T = 50
+        # 0.14 -> 0.07 s, either-or T = 50 0.63 -> 0.28 s (its 92 LPs alone: 0.44 s). Cold,
+        # they pay (either-or T = 50: 15.0 -> 5.0 s), and min-input proofs need their bound
+        # (go-to-goal T = 200 with tightening: solve 50 -> 41 s).
+        choice_cuts = inputs0 is None or opts.objective != "max-rho"
+    encode_kwargs = dict(reachability=reachability, choice_cuts=choice_cuts,
+                         region_hull=region_hull, symmetry_breaking=symmetry_breaking,
+                         cumulative_choices=cumulative_choices,
+                         verbose=verbose)
+    if tighten and inputs0 is not None and opts.objective == "min-input" and encoding == "strong":
+        plan = _plan_tightened(sc, spec_nnf, inputs0, encode_kwargs, solve_kwargs,
+                               diagnose=diagnose)
+        if plan is not None:
+            return _with_seed(plan, seed_info, reduction)
+    if lazy is not False and encoding == "strong":
+        lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
+        base, parts = split_lazy(spec_nnf, sc.horizon, min_instances=lazy_options.min_instances)
+        if parts:
+            return _with_seed(_plan_lazy(sc, spec_nnf, base, parts, lazy_options, encode_kwargs,
+                                         solve_kwargs, diagnose=diagnose), seed_info,
+                              reduction)
+    start = time.perf_counter()
+    phase("building the MILP")
+    model = build_model(sc, encoding=encoding, formula_nnf=spec_nnf, **encode_kwargs)
+    build_time = time.perf_counter() - start
+    phase(f"MILP ({model.size.n_binary} binaries)")
+    solution = model.solve(time_limit=opts.time_limit, **solve_kwargs)
+    if solution.values is None:
+        _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
+                   threads=opts.threads, encoding=encoding, verbose=verbose)
+    return _with_seed(plan_from_solution(model, sc, solution, build_time=build_time), seed_info,
+                      reduction)
+
+
+#: HiGHS options of max-rho solves. Every trajectory is a feasible point of a max-rho model
+#: (rho is free), so HiGHS's feasibility-jump heuristic searches for what any rollout gives;
+#: off, cold max-rho solves (1 thread, best of 2, one run) went reach-avoid T = 10 0.031 ->
+#: 0.020 s, narrow-passage T = 21 0.198 -> 0.180 s, go-to-goal T = 40 0.421 -> 0.393 s,
+#: narrow-passage T = 50 0.842 -> 0.771 s, either-or T = 50 3.39 -> 2.86 s, multi-target
+#: 3.17 -> 2.48 s (random-multitarget 2.13 -> 2.25 s, door-puzzle 4.78 -> 4.70 s). Min-input
+#: keeps it: meeting rho >= rho_min is the hard part there (go-to-goal T = 40: 0.16 -> 0.23 s
+#: without it).
+MAX_RHO_HIGHS_OPTIONS = {"mip_heuristic_run_feasibility_jump": False}
+
+
+#: Named warm-start sources of ``plan_milp(warm_start=NAME)``: each maps a scenario to the plan
+#: or ``(T_u, m)`` inputs to start from and what it took. Registered from above the MILP
+#: (`planners.seeds`: the gradient planner and the MPC), so this package imports neither.
+SEED_SOURCES: dict[str, Callable[[Scenario], tuple[Plan | np.ndarray, dict]]] = {}
+
+
+def register_seed(name: str, source: Callable[[Scenario], tuple[Plan | np.ndarray, dict]]):
+    """Make ``plan_milp(warm_start=name)`` start from ``source(scenario)``."""
+    SEED_SOURCES[name] = source
+
+
+def _seed(sc: Scenario, source: str) -> tuple[Plan | np.ndarray, dict]:
+    """The plan (or inputs) to warm-start ``sc`` from, and what it took
+    (``info["warm_start"]``)."""
+    if source not in SEED_SOURCES:
+        raise ValueError(f"warm_start must be a Plan, inputs or one of {tuple(SEED_SOURCES)}, "
+                         f"got {source!r}")
+    start = time.perf_counter()
+    phase(f"warm start: {source} planner")
+    seed, info = SEED_SOURCES[source](sc)
+    return seed, {"source": source, "seconds": time.perf_counter() - start, **info}
+
+
+def _with_seed(plan: Plan, seed_info: dict | None, reduction: WaitingReduction | None) -> Plan:
+    info = dict(plan.info)
+    if seed_info is not None:
+        info["warm_start"] = seed_info
+    if reduction is not None:
+        info["waiting"] = reduction.summary()
+    return dataclasses.replace(plan, info=info)
+
+
+#: HiGHS options of the tightened solves, which start from an incumbent near the optimum
+#: within tight bounds: no RINS/RENS sub-MIPs, which spent 4.2 of 5.7 s looking for better
+#: plans (Go-To-Goal T = 200, goal at its window's end, bounds from a 1.681 plan, 1 thread:
+#: 6.0 s with them, 2.0 s without).
+TIGHTENED_HIGHS_OPTIONS = {"mip_heuristic_run_rins": False, "mip_heuristic_run_rens": False}
+
+
+def read_coordinates(formula: Formula, C: np.ndarray) -> np.ndarray:
+    """The state coordinates that the predicates of ``formula`` read through ``y = C x``."""
+    channels = sorted({c for p in predicates(formula) for c in p.channels})
+    if not channels:
+        return np.zeros(0, np.int64)
+    return np.flatnonzero(np.any(np.asarray(C)[channels] != 0.0, axis=0))
+
+
+def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray, encode_kwargs: dict,
+                    solve_kwargs: dict, *, diagnose: bool) -> Plan | None:
+    """`plan_milp` by objective-cutoff bound tightening from a warm start
+    (`planners.milp.tighten.solve_tightened`) for the specification ``spec_nnf``; None when
+    the warm start misses it."""
+    opts = sc.options
+
+    def build(bounds):
+        step = None if bounds is None else (bounds.lower, bounds.upper)
+        phase("building the MILP" + ("" if bounds is None else " (tightened bounds)"))
+        return build_model(sc, step_bounds=step, formula_nnf=spec_nnf, **encode_kwargs)
+
+    def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
+        # solve_tightened starts from the polished warm start, then from HiGHS's incumbents:
+        # no second polish per round
+        phase(f"MILP, tightened ({model.size.n_binary} binaries)")
+        return model.solve(time_limit=seconds, **dict(
+            solve_kwargs, warm_start=inputs, improve_warm_start=False,
+            options=dict(solve_kwargs["options"] or {}, **TIGHTENED_HIGHS_OPTIONS)))
+
+    result = solve_tightened(build, solve, inputs0, time_limit=opts.time_limit,
+                             threads=opts.threads or 2,
+                             coordinates=read_coordinates(spec_nnf, sc.system.C))
+    if result is None:
+        return None
+    solution = result.solution
+    if solution.values is None:  # only if HiGHS failed: the warm start is a plan
+        _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
+                   threads=opts.threads, encoding="strong", verbose=encode_kwargs["verbose"],
+                   elapsed=result.solve_time)
+    plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
+    info = dict(plan.info, tighten={"rounds": list(result.rounds)})
+    return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
+
+
+def _plan_lazy(sc: Scenario, spec_nnf: Formula, base: Formula, parts,
+               lazy_options: LazyOptions, encode_kwargs: dict, solve_kwargs: dict, *,
+               diagnose: bool) -> Plan:
+    """`plan_milp` by lazy row generation (`planners.milp.lazy.solve_lazy`) for the
+    specification ``spec_nnf`` (split into ``base`` and ``parts``); ``sc`` carries every
+    option, the keyword dicts are `build_model`'s and `MilpModel.solve`'s."""
+    opts = sc.options
+
+    rounds = [0]
+
+    def build(requirements):
+        rounds[0] += 1
+        phase(f"building the MILP (lazy round {rounds[0]})")
+        return build_model(sc, formula_nnf=base, requirements=requirements, **encode_kwargs)
+
+    def solve(model: MilpModel, seconds_left: float | None) -> MilpSolution:
+        phase(f"MILP, lazy round {rounds[0]} ({model.size.n_binary} binaries)")
+        return model.solve(time_limit=seconds_left, **solve_kwargs)
+
+    def threshold(model: MilpModel, solution: MilpSolution) -> float:
+        if opts.objective == "min-input":
+            return float(opts.rho_min)
+        constant = model.info.extra.get("constant_rho")
+        return float(solution.values[model.layout.rho_col]) if constant is None else constant
+
+    result = solve_lazy(build, solve, parts, lambda m, s: plan_signal(m, sc, s)[2], threshold,
+                        time_limit=opts.time_limit, options=lazy_options)
+    solution = result.solution
+    # Ctrl-C: keep the round's incumbent; its exact rho tells whether it meets the spec
+    interrupted = solution.status is PlanStatus.INTERRUPTED and solution.values is not None
+    if not result.complete and not interrupted:
+        out_of_time = (result.rounds < lazy_options.max_rounds
+                       and solution.status is not PlanStatus.INFEASIBLE)
+        if out_of_time and solve_kwargs["warm_start"] is not None:
+            return _plan_from_warm_start(sc, spec_nnf, result, parts, encode_kwargs,
+                                         solve_kwargs)
+        if solution.values is None:
+            _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
+                       threads=opts.threads, encoding="strong",
+                       verbose=encode_kwargs["verbose"], elapsed=result.solve_time,
+                       rounds=result.rounds)
+        if result.rounds < lazy_options.max_rounds:
+            raise SolverError(
+                f"scenario {sc.name!r}: the time limit ({opts.time_limit:g} s) ran out after "
+                f"{result.rounds} rounds of lazy row generation, before a plan met every "
+                "instance of the always-conjuncts; raise the time limit, give a warm start "
+                "(warm_start='mpc' or 'gradient', --warm-start on the command line) or pass "
+                "lazy=False")
+        return plan_milp(sc, lazy=False, diagnose=diagnose, polish=solve_kwargs["polish"],
+                         warm_start=solve_kwargs["warm_start"],
+                         mip_abs_gap=solve_kwargs["mip_abs_gap"], **encode_kwargs)
+    plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
+    info = dict(plan.info, lazy=result.summary(parts))
+    return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
+
+
+#: Seconds the full model gets in `_plan_from_warm_start` (after the time limit has run out):
+#: enough to complete the warm start into a solution and hand it back.
+WARM_START_FALLBACK_SECONDS = 1.0
+
+
+def _plan_from_warm_start(sc: Scenario, spec_nnf: Formula, result, parts,
+                          encode_kwargs: dict, solve_kwargs: dict) -> Plan:
+    """Lazy rounds ran out of time with a warm start given: the full model (every instance),
+    started from the warm start, returns it -- or better -- as the time-limit incumbent.
+
+    A relaxed round's incumbent that misses a left-out instance is no plan of the full
+    problem, but the warm start may be; so the time limit still returns the best plan known,
+    with the full model's gap (``info["lazy"]["bound"]`` keeps the last round's dual bound in
+    the plan's objective sense, a valid bound of the full problem too: a lower bound of the
+    input cost, an upper bound of max-rho's objective). Overshoots the time limit by at most
+    `WARM_START_FALLBACK_SECONDS` plus the build.
+    """
+    start = time.perf_counter()
+    model = build_model(sc, formula_nnf=spec_nnf, **encode_kwargs)
+    build_time = time.perf_counter() - start
+    solution = model.solve(time_limit=WARM_START_FALLBACK_SECONDS, **solve_kwargs)
+    if solution.values is None:
+        raise SolverError(
+            f"scenario {sc.name!r}: the time limit ({sc.options.time_limit:g} s) ran out after "
+            f"{result.rounds} rounds of lazy row generation, before a plan met every instance "
+            "of the always-conjuncts, and the warm start does not meet the specification; "
+            "raise the time limit or pass lazy=False")
+    plan = plan_from_solution(model, sc, solution, build_time=result.build_time + build_time)
+    bound = result.solution.dual_bound  # HiGHS minimises: max-rho's bound is -(rho - ...)
+    if bound is not None and model.info.objective == "max-rho":
+        bound = -bound
+    lazy = dict(result.summary(parts), fallback="the warm start in the full model",
+                bound=bound)
+    return dataclasses.replace(plan, solve_time=float(result.solve_time + solution.solve_time),
+                               info=dict(plan.info, lazy=lazy))
+
+
+def plan_signal(model: MilpModel, scenario: Scenario, solution: MilpSolution):
+    """``(states, inputs, signal)`` of a feasible solution: ``(N+1, n)``, ``(N_u, m)`` and
+    ``(N+1, n_signals)`` with ``y_t = C x_t + D u_t``."""
+    lay = model.layout
+    x = solution.values
+    states = x[lay.state_cols]
+    inputs = x[lay.input_cols]
+    system = scenario.system
+    n_samples = states.shape[0]
+    u_sig = np.zeros((n_samples, system.n_inputs))
+    u_sig[: min(n_samples, inputs.shape[0])] = inputs[:n_samples]
+    return states, inputs, states @ system.C.T + u_sig @ system.D.T
+
+
+def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolution, *,
+                       build_time: float = 0.0, eval_times: np.ndarray | None = None,
+                       truncate: bool = False) -> Plan:
+    """Turn a feasible `MilpSolution` of ``model`` into a `Plan` (exact rho recomputed)."""
+    if solution.values is None:
+        raise SolverError(f"no feasible solution to turn into a plan ({solution.model_status})")
+    lay = model.layout
+    x = solution.values
+    states, inputs, signal = plan_signal(model, scenario, solution)
+    system = scenario.system
+    times = np.asarray([0] if eval_times is None else eval_times, np.int64)
+    exact = exact_robustness(scenario.formula, signal, times, truncate=truncate)
+    opts = scenario.options
+    constant = model.info.extra.get("constant_rho")
+    if model.info.objective == "max-rho":
+        solver_rho = float(x[lay.rho_col]) if constant is None else float(constant)
+        rho_min = None
+    else:
+        solver_rho = float(opts.rho_min)
+        rho_min = float(opts.rho_min)
+    info = {
+        "model_status": solution.model_status,
+        "encoding": model.info.encoding,
+        "big_m": model.info.big_m,
+        "reachability": model.info.reachability,
+        "node_count": solution.node_count,
+        "dual_bound": solution.dual_bound,
+        "polished": solution.polished,
+        "warm_start_used": solution.warm_start_used,
+        "warm_start_objective": (None if solution.warm_start_objective is None else (
+            -solution.warm_start_objective if model.info.objective == "max-rho"
+            else solution.warm_start_objective)),
+        "columns_by_kind": model.arrays.kind_counts(),
+        "binaries_by_operator": dict(model.info.stats.binaries),
+        "largest_big_m": model.info.stats.largest_m,
+        "encode_time": model.info.encode_time,
+        "choice_cuts": model.info.extra.get("choice_cuts"),
+        "eval_times": times.tolist(),
+    }
+    # HiGHS minimises; a max-rho plan reports the maximised rho - lambda sum|u|.
+    objective = float(solution.objective)
+    if model.info.objective == "max-rho":
+        objective = -objective
+    return Plan(
+        states=states, inputs=inputs, signal=signal, dt=system.dt, spec=scenario.formula,
+        objective_kind=model.info.objective, objective=objective,
+        solver_rho=solver_rho, exact_rho=exact, rho_min=rho_min, status=solution.status,
+        mip_gap=solution.mip_gap, build_time=float(build_time or model.info.build_time),
+        solve_time=float(solution.solve_time), model_size=model.size, planner="milp",
+        info=info,
+    )
+
+
+def exact_robustness(formula, signal: np.ndarray, times, *, truncate: bool = False) -> float:
+    """``min_t rho(formula, signal, t)`` over ``times`` with `stljax.kernels.robustness` in
+    float64."""
+    import jax
+
+    from stljax.kernels.robustness import robustness
+
+    with jax.enable_x64(True):
+        values = [float(robustness(formula, np.asarray(signal, np.float64), int(t),
+                                   truncate=truncate)) for t in np.atleast_1d(times)]
+    return float(min(values))
+
+
+def _raise_for(solution: MilpSolution, sc: Scenario, *, diagnose: bool, time_limit: float,
+               threads, encoding: str, verbose: bool, elapsed: float | None = None,
+               rounds: int = 1) -> None:
+    """Raise the error for a solve without a plan; ``elapsed`` and ``rounds``: the seconds
+    and solves of lazy row generation (default: this one solve)."""
+    status = solution.status
+    name = sc.name
+    if status is PlanStatus.INFEASIBLE:
+        opts = sc.options
+        if opts.objective == "min-input" and diagnose:
+            try:
+                best = plan_milp(sc, objective="max-rho", input_weight=0.0,
+                                 time_limit=time_limit, threads=threads, encoding=encoding,
+                                 diagnose=False, verbose=verbose)
+            except InfeasibleSpecError as exc:
+                raise InfeasibleSpecError(
+                    f"scenario {name!r}: no trajectory within the dynamics and bounds satisfies "
+                    "the specification at all (even its best robustness is -inf)", exc.witness
+                ) from None
+            except SolverError:
+                best = None
+            if best is not None:
+                witness = witness_from_plan(sc.formula, best.signal, best.horizon,
+                                            best_rho=best.exact_rho, rho_min=opts.rho_min,
+                                            proven=best.status is PlanStatus.OPTIMAL)
+                raise InfeasibleSpecError(_infeasible_message(sc, witness), witness)
+        witness = InfeasibleWitness(subformula=sc.formula, window=None, best_rho=-np.inf,
+                                    rho_min=sc.options.rho_min)
+        what = ("the specification cannot be met with rho >= "
+                f"{sc.options.rho_min:g}" if sc.options.objective == "min-input"
+                else "no trajectory within the dynamics and bounds satisfies the specification")
+        raise InfeasibleSpecError(f"scenario {name!r}: {what} (HiGHS: infeasible)", witness)
+    if status.has_plan:
+        seconds = solution.solve_time if elapsed is None else elapsed
+        spent = f"{seconds:.1f} s" if rounds == 1 else (
+            f"{seconds:.1f} s in {rounds} rounds of lazy row generation")
+        raise SolverError(
+            f"scenario {name!r}: HiGHS stopped ({solution.model_status}) after "
+            f"{spent} without any feasible plan; raise the time limit "
+            f"(now {time_limit:g} s) or give a warm start (warm_start='mpc' or 'gradient', "
+            "--warm-start on the command line)"
+        )
+    raise SolverError(f"scenario {name!r}: HiGHS failed: {solution.model_status} "
+                      f"({status.message})")
+
+
+def _infeasible_message(sc: Scenario, witness: InfeasibleWitness) -> str:
+    sub = to_string(witness.subformula, sc.signals)
+    where = ""
+    if witness.window is not None:
+        a, b = witness.window
+        dt = sc.dt
+        where = (f" at step {a} ({a * dt:g} s)" if a == b
+                 else f" over steps [{a}, {b}] ({a * dt:g}-{b * dt:g} s)")
+    best = ("the best achievable robustness is" if witness.best_rho_proven else
+            "the best robustness found (the search for a better one stopped at the time "
+            "limit, not proven the best) is")
+    return (
+        f"scenario {sc.name!r}: the specification cannot be met with rho >= "
+        f"{witness.rho_min:g}: {best} {witness.best_rho:.4g}, attained by {sub}{where}"
+    )

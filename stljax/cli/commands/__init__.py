@@ -1,0 +1,1 @@
+"""Sub-commands of the ``stljax`` command line (one module each; see `stljax.cli.main`)."""

@@ -1,1 +1,0 @@
-"""Sub-commands of the ``stljax`` command line (one module each; see `stljax.cli`)."""

@@ -1,0 +1,223 @@
+"""A formula plan flattened into a program of array instructions, for the compiled CPU engine.
+
+`compile_program` walks a `PlanNode` tree exactly as the JAX evaluator (`stljax.kernels.evaluation`)
+does, fixing each node's static time range ``[lo, hi]`` for a signal of ``T`` samples, and emits
+one instruction per node in post-order (children first, the root last). Instruction ``k``
+writes row ``k`` of a per-trajectory buffer, indexed by absolute time step. `stljax.kernels.native`
+runs the program over a batch.
+
+An instruction is one row of an ``(K, 8)`` int64 array, ``[kind, lo, hi, c0, c1, a, b, aux]``:
+
+======== ========================================================================================
+kind     meaning
+======== ========================================================================================
+FILL     ``aux = +1``: +inf, ``-1``: -inf on ``[lo, hi]``
+PRED     min (``aux = 0``) or max (``aux = 1``) over the predicates ``args[c0:c1]`` (rows of
+         the predicate tables), each negated first when ``a = 1``: a region's inside/outside
+         in one pass
+NEG      ``-row[c0]``
+MIN/MAX  min/max over the rows ``args[c0:c1]`` (n-ary and / or)
+IMPLIES  ``max(-row[c0], row[c1])``
+WMIN/WMAX window ``[t + a, min(t + b, aux)]`` of ``row[c0]`` (``b = -1``: unbounded; ``aux``:
+         the last time the operand is evaluated, later samples count as the identity)
+UNTIL    ``row[c0] U[a, b] row[c1]`` (``c0 = -1``: a left operand that is never read, +inf);
+         ``aux``: the last sample any window reads (``e_hi`` of
+         `stljax.kernels.evaluation.until_reach`)
+EXPR     the pointwise sub-formula ``expressions[c0]`` (only with ``fuse_pointwise``: run by the
+         generated kernels of `stljax.kernels.fused`, one loop per sub-formula)
+======== ========================================================================================
+
+Release ``l R r`` becomes ``NEG(UNTIL(NEG l, NEG r))``, its definition.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from stljax.kernels.evaluation import PlanNode
+from stljax.kernels.evaluation import until_reach
+from stljax.language.formula import Predicate
+
+FILL, PRED, NEG, MIN, MAX, IMPLIES, WMIN, WMAX, UNTIL, EXPR = range(10)
+
+_UNBOUNDED = -1
+
+
+@dataclass(frozen=True)
+class Program:
+    """A plan's instructions for one signal length and one range of evaluation times.
+
+    Attributes:
+        ops: ``(K, 8)`` int64 instructions (module doc); row ``K - 1`` is the root.
+        args: ``(A,)`` int64 operand rows of the n-ary MIN/MAX instructions.
+        row_length: samples per buffer row, ``T`` plus the padding that windows read past
+            the end of their operand.
+        out_lo: first evaluation time; out_hi: last.
+        expressions: the pointwise sub-formulas of the EXPR instructions.
+    """
+
+    ops: np.ndarray
+    args: np.ndarray
+    row_length: int
+    out_lo: int
+    out_hi: int
+    expressions: tuple[PlanNode, ...] = ()
+
+    @property
+    def n_out(self) -> int:
+        return self.out_hi - self.out_lo + 1
+
+
+@dataclass(frozen=True)
+class PredicateTables:
+    """The predicates' numbers in the signal dtype, read through the used-channel planes.
+
+    Attributes:
+        used: ``(U,)`` int64 channels any predicate reads, sorted (the planes' channels).
+        rows: ``(P, C)`` int64 plane row of each predicate's channels (padded with 0).
+        weights: ``(P, C)`` coefficients (padded with 0).
+        counts: ``(P,)`` int64 number of channels of each predicate.
+        bounds: ``(P,)`` right-hand sides.
+    """
+
+    used: np.ndarray
+    rows: np.ndarray
+    weights: np.ndarray
+    counts: np.ndarray
+    bounds: np.ndarray
+
+
+def predicate_tables(predicates: Sequence[Predicate], dtype: np.dtype) -> PredicateTables:
+    """`PredicateTables` for the predicates of a plan (in plan index order)."""
+    used = sorted({c for p in predicates for c in p.channels})
+    row_of = {c: r for r, c in enumerate(used)}
+    width = max((len(p.channels) for p in predicates), default=1)
+    size = max(len(predicates), 1)  # numba needs non-empty tables
+    rows = np.zeros((size, width), np.int64)
+    weights = np.zeros((size, width), dtype)
+    counts = np.zeros(size, np.int64)
+    bounds = np.zeros(size, dtype)
+    for i, pred in enumerate(predicates):
+        counts[i] = len(pred.channels)
+        rows[i, : counts[i]] = [row_of[c] for c in pred.channels]
+        weights[i, : counts[i]] = pred.coefficients
+        bounds[i] = pred.bound
+    return PredicateTables(np.asarray(used, np.int64), rows, weights, counts, bounds)
+
+
+@functools.lru_cache(maxsize=256)
+def compile_program(
+    plan: PlanNode, T: int, lo: int, hi: int, *, strict: bool, truncate: bool,
+    fuse_pointwise: bool = False,
+) -> Program:
+    """The program evaluating ``plan`` at the times ``lo..hi`` of signals of ``T`` samples.
+
+    ``[lo, hi]`` must lie where the root is defined (as for `stljax.kernels.evaluation._evaluate`).
+    With ``fuse_pointwise`` every maximal sub-formula without a temporal operator is one EXPR
+    instruction.
+    """
+    builder = _Builder(T, strict, truncate, fuse_pointwise)
+    builder.emit(plan, lo, hi)
+    ops = np.asarray(builder.ops, np.int64).reshape(-1, 8)
+    args = np.asarray(builder.args or [0], np.int64)
+    return Program(ops, args, T + plan.horizon + 1, lo, hi, tuple(builder.expressions))
+
+
+def _predicate_group(node: PlanNode) -> tuple[list[int], bool, bool] | None:
+    """``(predicate indices, max, negate)`` when ``node`` is a predicate, an and/or of
+    predicates, or the negation of either (``-min(p) = max(-p)``); else None."""
+    negate = node.kind == "not"
+    inner = node.children[0] if negate else node
+    if inner.kind == "pred":
+        return [inner.index], False, negate
+    if inner.kind in ("and", "or") and all(c.kind == "pred" for c in inner.children):
+        return [c.index for c in inner.children], (inner.kind == "or") != negate, negate
+    return None
+
+
+class _Builder:
+    """Emits instructions in post-order, mirroring `stljax.kernels.evaluation._Evaluator`'s
+    ranges."""
+
+    def __init__(self, T: int, strict: bool, truncate: bool, fuse_pointwise: bool) -> None:
+        self.T, self.strict, self.truncate, self.fuse = T, strict, truncate, fuse_pointwise
+        self.ops: list[list[int]] = []
+        self.args: list[int] = []
+        self.expressions: list[PlanNode] = []
+
+    def last(self, node: PlanNode) -> int:
+        return self.T - 1 if self.truncate else self.T - 1 - node.horizon
+
+    def add(self, kind: int, lo: int, hi: int, c0: int = 0, c1: int = 0, a: int = 0,
+            b: int = 0, aux: int = 0) -> int:
+        self.ops.append([kind, lo, hi, c0, c1, a, b, aux])
+        return len(self.ops) - 1
+
+    def emit(self, node: PlanNode, lo: int, hi: int) -> int:
+        """Instructions for ``node`` on ``[lo, hi]``; returns its row."""
+        kind = node.kind
+        if self.fuse and node.pointwise:
+            self.expressions.append(node)
+            return self.add(EXPR, lo, hi, len(self.expressions) - 1)
+        if kind in ("true", "false"):
+            return self.add(FILL, lo, hi, aux=1 if kind == "true" else -1)
+        group = _predicate_group(node)
+        if group is not None:
+            indices, use_max, negate = group
+            start = len(self.args)
+            self.args.extend(indices)
+            return self.add(PRED, lo, hi, start, len(self.args), int(negate), aux=int(use_max))
+        if kind == "not":
+            return self.add(NEG, lo, hi, self.emit(node.children[0], lo, hi))
+        if kind in ("and", "or"):
+            rows = [self.emit(child, lo, hi) for child in node.children]
+            start = len(self.args)
+            self.args.extend(rows)
+            return self.add(MIN if kind == "and" else MAX, lo, hi, start, len(self.args))
+        if kind == "implies":
+            left, right = (self.emit(child, lo, hi) for child in node.children)
+            return self.add(IMPLIES, lo, hi, left, right)
+        if kind in ("always", "eventually"):
+            return self.window(node, lo, hi, WMIN if kind == "always" else WMAX)
+        if kind in ("until", "release"):
+            return self.until(node, lo, hi, negate=kind == "release")
+        raise TypeError(f"unknown plan node {kind!r}")
+
+    def window(self, node: PlanNode, lo: int, hi: int, kind: int) -> int:
+        (child,) = node.children
+        c_lo = lo + node.start
+        c_hi = self.last(child) if node.end is None else min(hi + node.end, self.last(child))
+        if c_lo > c_hi:  # every window is empty (truncated semantics only)
+            return self.add(FILL, lo, hi, aux=1 if kind == WMIN else -1)
+        row = self.emit(child, c_lo, c_hi)
+        end = _UNBOUNDED if node.end is None else node.end
+        return self.add(kind, lo, hi, row, 0, node.start, end, c_hi)
+
+    def until(self, node: PlanNode, lo: int, hi: int, *, negate: bool) -> int:
+        left_node, right_node = node.children
+        e_hi = until_reach(node, lo, hi, min(self.last(left_node), self.last(right_node)))
+        if e_hi is None:
+            out = self.add(FILL, lo, hi, aux=-1)
+            return self.add(NEG, lo, hi, out) if negate else out
+        right = self.negated(right_node, lo + node.start, e_hi, negate)
+        left_hi = e_hi - 1 if self.strict else e_hi
+        left = -1
+        if left_hi >= lo:
+            left = self.negated(left_node, lo, left_hi, negate)
+        end = _UNBOUNDED if node.end is None else node.end
+        out = self.add(UNTIL, lo, hi, left, right, node.start, end, e_hi)
+        return self.add(NEG, lo, hi, out) if negate else out
+
+    def negated(self, node: PlanNode, lo: int, hi: int, negate: bool) -> int:
+        """``node`` (negated when ``negate``) on ``[lo, hi]``; a pointwise one stays one EXPR
+        when fusing."""
+        if not negate:
+            return self.emit(node, lo, hi)
+        if self.fuse and node.pointwise:
+            return self.emit(PlanNode("not", (node,), horizon=node.horizon, reads=node.reads),
+                             lo, hi)
+        return self.add(NEG, lo, hi, self.emit(node, lo, hi))
