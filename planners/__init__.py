@@ -25,9 +25,14 @@ from planners.mpc.result import StepFailure
 from planners.mpc.spec import MpcSpecError
 from planners.plan import Plan
 from planners.plan import PlanStatus
+from planners.plots.compare import plot_comparison
 from planners.plots.mpc import plot_mpc
+from planners.plots.scene import plot_plan
 from planners.plots.tracking import plot_linear_vs_nonlinear
+from planners.scenarios.scenario import PlannerOptions
 from planners.scenarios.scenario import Scenario
+from planners.scenarios.scenario import builtin_scenarios
+from planners.scenarios.scenario import load_scenario
 from planners.seeds import GRADIENT_WARM_START  # noqa: F401 (registers the warm-start sources)
 from planners.tracking.controllers import LinearTrackingMPC
 from planners.tracking.controllers import NonlinearTrackingMPC
@@ -52,20 +57,25 @@ __all__ = [
     "PathDeviation",
     "Plan",
     "PlanStatus",
+    "PlannerOptions",
     "Scenario",
     "StepFailure",
     "TrackingError",
     "TrackingSetup",
     "Unicycle",
+    "builtin_scenarios",
     "compare_linear_nonlinear",
     "compare_planners",
     "double_integrator_2d",
     "feedback_linearization",
     "linearization_rates",
+    "load_scenario",
     "plan_gradient",
     "plan_milp",
+    "plot_comparison",
     "plot_linear_vs_nonlinear",
     "plot_mpc",
+    "plot_plan",
     "prediction_matrices",
     "rollout",
     "rollout_jax",
