@@ -6,9 +6,12 @@ Every kernel test compares against the slow reference written straight from the 
 
 from __future__ import annotations
 
+import functools
 import math
+import random
 
 import numpy as np
+from hypothesis import settings
 from hypothesis import strategies as st
 
 from stljax.language.formula import Always
@@ -66,15 +69,156 @@ def formulas(
     """Random formulas over every operator, nesting depth >= 4 in most draws.
 
     Half the draws come from `formulas_of_depth` (depth 4 or 5 by construction), half from a
-    recursive strategy that also yields small formulas (and shrinks to them).
+    recursive strategy that also yields small formulas (and shrinks to them). While a test of
+    the fused engine runs (`ACTIVE_ENGINE`), the structures come from `structure_pool` instead,
+    with fresh numbers: that engine compiles code per structure, the others do not.
     """
     deep = formulas_of_depth(
         4, 5, n_channels=n_channels, max_end=max_end, allow_unbounded=allow_unbounded,
         constants=constants, max_leaves=max_leaves,
     )
-    return st.one_of(
+    free = st.one_of(
         _recursive_formulas(n_channels, max_leaves, max_end, allow_unbounded, constants), deep
     )
+    key = (n_channels, max_leaves, max_end, allow_unbounded, constants)
+    return _engine_aware(free, key)
+
+
+#: The engine of the running test (its ``engine`` parameter, set by tests/conftest.py).
+ACTIVE_ENGINE: list[str | None] = [None]
+
+#: Engines that compile per formula structure: their random formulas share `structure_pool`.
+PER_STRUCTURE_ENGINES = ("fused",)
+
+
+@st.composite
+def _engine_aware(draw: st.DrawFn, free: st.SearchStrategy[Formula], key: tuple) -> Formula:
+    if ACTIVE_ENGINE[0] not in PER_STRUCTURE_ENGINES:
+        return draw(free)
+    skeleton = draw(st.sampled_from(structure_pool(*key)))
+    return _renumber(draw, skeleton, key[2])
+
+
+def pool_size() -> int:
+    """Structures per pool: 24 in the thorough ``ci`` hypothesis profile, fewer in ``dev``."""
+    return max(6, round(24 * examples_scale()))
+
+
+def examples_scale() -> float:
+    """The running hypothesis profile's ``max_examples`` over the default 100 (1 in ``ci``)."""
+    return settings().max_examples / 100
+
+
+def examples(n: int) -> int:
+    """``n`` examples in the ``ci`` profile, scaled down in ``dev`` (at least 2)."""
+    return max(2, round(n * examples_scale()))
+
+
+@functools.cache
+def structure_pool(n_channels: int, max_leaves: int, max_end: int, allow_unbounded: bool,
+                   constants: bool) -> tuple[Formula, ...]:
+    """A fixed, seeded set of `pool_size` formula structures over every operator: the flat
+    ones the fused engine compiles to one kernel (each temporal operator over pointwise
+    operands) and deep ones (depth 1-5) for its interpreter."""
+    rng = random.Random(20261222)
+    pool: list[Formula] = []
+    size = pool_size()
+    while len(pool) < size:
+        d = (0, 1, 2, 3, 4, 5)[len(pool) % 6]
+        budget = [max_leaves]
+        formula = _seeded_formula(rng, max(d, 1), n_channels, max_end, allow_unbounded,
+                                  constants, budget, flat=d == 0)
+        if formula not in pool:
+            pool.append(formula)
+    return tuple(pool)
+
+
+def _seeded_formula(rng: random.Random, depth: int, n_channels: int, max_end: int,
+                    allow_unbounded: bool, constants: bool, budget: list[int], *,
+                    flat: bool = False) -> Formula:
+    """A formula of nesting depth ``depth`` (``flat``: temporal operators over pointwise
+    operands only) from ``rng``."""
+    def leaf() -> Formula:
+        budget[0] -= 1
+        if constants and rng.random() < 0.1:
+            return rng.choice((TrueF(), FalseF()))
+        k = rng.randint(1, min(2, n_channels))
+        return Predicate(tuple(rng.sample(range(n_channels), k)),
+                         tuple(rng.choice((1.0, -1.0, 2.0, -0.5)) for _ in range(k)), 0.0)
+
+    def pointwise(d: int) -> Formula:
+        if d == 0 or budget[0] <= 1:
+            return leaf()
+        op = rng.choice(("not", "and", "or", "implies"))
+        if op == "not":
+            return Not(pointwise(d - 1))
+        parts = [pointwise(d - 1), leaf()]
+        rng.shuffle(parts)
+        return {"and": lambda: And(tuple(parts)), "or": lambda: Or(tuple(parts)),
+                "implies": lambda: Implies(*parts)}[op]()
+
+    def window() -> tuple[int, int | None]:
+        start = rng.randint(0, max_end)
+        if allow_unbounded and rng.random() < 0.15:
+            return start, None
+        return start, rng.randint(start, max_end)
+
+    if flat:
+        parts = [_temporal(rng.choice(("always", "eventually", "until", "release")),
+                           pointwise(1), pointwise(1), window()) for _ in range(2)]
+        return And(tuple(parts)) if rng.random() < 0.5 else Or(tuple(parts))
+    if depth == 0 or budget[0] <= 1:
+        return leaf()
+    op = rng.choice(_OPERATORS)
+    main = _seeded_formula(rng, depth - 1, n_channels, max_end, allow_unbounded, constants,
+                           budget)
+    other = leaf() if budget[0] <= 2 or rng.random() < 0.5 else pointwise(1)
+    pair = [main, other]
+    rng.shuffle(pair)
+    if op == "not":
+        return Not(main)
+    if op in ("and", "or"):
+        return (And if op == "and" else Or)(tuple(pair))
+    if op == "implies":
+        return Implies(*pair)
+    if op in ("always", "eventually"):
+        return (Always if op == "always" else Eventually)(main, *window())
+    return (Until if op == "until" else Release)(*pair, *window())
+
+
+def _temporal(op: str, a: Formula, b: Formula, window: tuple[int, int | None]) -> Formula:
+    if op in ("always", "eventually"):
+        return (Always if op == "always" else Eventually)(a, *window)
+    return (Until if op == "until" else Release)(a, b, *window)
+
+
+def _renumber(draw: st.DrawFn, formula: Formula, max_end: int) -> Formula:
+    """``formula`` with fresh predicate coefficients and bounds and fresh finite windows
+    (zero-width ones stay zero-width, unbounded ones unbounded): the same structure."""
+    if isinstance(formula, Predicate):
+        return Predicate(formula.channels, tuple(draw(_coefficient) for _ in formula.channels),
+                         draw(_bound))
+    if isinstance(formula, (TrueF, FalseF)):
+        return formula
+    if isinstance(formula, Not):
+        return Not(_renumber(draw, formula.child, max_end))
+    if isinstance(formula, (And, Or)):
+        return type(formula)(tuple(_renumber(draw, op, max_end) for op in formula.operands))
+    if isinstance(formula, Implies):
+        return Implies(_renumber(draw, formula.left, max_end),
+                       _renumber(draw, formula.right, max_end))
+    start = draw(st.integers(0, max_end))
+    if formula.end is None:
+        end = None
+    elif formula.end == formula.start:
+        end = start
+    else:
+        start = min(start, max_end - 1)
+        end = draw(st.integers(start + 1, max_end))
+    if isinstance(formula, (Always, Eventually)):
+        return type(formula)(_renumber(draw, formula.child, max_end), start, end)
+    return type(formula)(_renumber(draw, formula.left, max_end),
+                         _renumber(draw, formula.right, max_end), start, end)
 
 
 def _recursive_formulas(

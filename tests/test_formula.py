@@ -7,6 +7,7 @@ import doctest
 
 import numpy as np
 import pytest
+from helpers import examples
 from helpers import formulas
 from hypothesis import given
 from hypothesis import settings
@@ -315,7 +316,7 @@ def test_nnf_of_a_formula_without_negation_is_unchanged():
     assert nnf(phi) == phi
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150), deadline=None)
 @given(formulas())
 def test_nnf_removes_every_not_and_implies(phi):
     result = nnf(phi)
@@ -326,7 +327,7 @@ def test_nnf_removes_every_not_and_implies(phi):
     assert nnf(Not(Not(phi))) == result
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(formulas(constants=False))
 def test_nnf_keeps_the_temporal_skeleton(phi):
     """Every temporal operator keeps its interval; negation only swaps G/F and U/R."""

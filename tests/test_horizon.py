@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from helpers import examples
 from helpers import formulas
 from hypothesis import given
 from hypothesis import settings
@@ -116,14 +117,14 @@ def test_is_bounded(phi, bounded):
     assert is_bounded(phi) is bounded
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150), deadline=None)
 @given(formulas(allow_unbounded=False))
 def test_horizon_is_the_furthest_sample_a_bounded_formula_reads(phi):
     assert is_bounded(phi)
     assert horizon(phi) == max(_offsets(phi), default=0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(formulas())
 def test_horizon_is_unchanged_by_negation_and_normal_form(phi):
     assert horizon(Not(phi)) == horizon(phi)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import examples
 from helpers import formulas
 from hypothesis import HealthCheck
 from hypothesis import given
@@ -78,19 +79,19 @@ def run_case(formula, extra, x0, encoding):
 x0s = st.lists(st.sampled_from([-1.0, -0.5, 0.0, 0.25, 1.0]), min_size=N, max_size=N)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(formulas(n_channels=N, max_leaves=8, max_end=4), st.integers(0, 2), x0s)
 def test_random_formulas_strong_encoding(formula, extra, x0):
     run_case(formula, extra, x0, "strong")
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(12), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(formulas(n_channels=N, max_leaves=6, max_end=3), st.integers(0, 1), x0s)
 def test_random_formulas_standard_encoding(formula, extra, x0):
     run_case(formula, extra, x0, "standard")
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(12), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(formulas(n_channels=N, max_leaves=6, max_end=3), x0s)
 def test_random_formulas_constant_big_m_matches_tight(formula, x0):
     T = max(horizon(formula), 1)
@@ -105,7 +106,7 @@ def test_random_formulas_constant_big_m_matches_tight(formula, x0):
         assert abs(paper.solver_rho - paper.exact_rho) <= TOL
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(12), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(formulas(n_channels=N, max_leaves=6, max_end=3, constants=False), x0s)
 def test_random_formulas_formulation_options_keep_the_optimum(formula, x0):
     T = max(horizon(formula), 1)

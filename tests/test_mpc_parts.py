@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers import double_integrator_toml
+from helpers import examples
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -110,7 +111,7 @@ def test_lazy_set_keeps_absolute_times():
 # -- reachable boxes and the presolve -----------------------------------------------------
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 @given(st.lists(st.floats(-1, 1), min_size=4, max_size=4),
        st.lists(st.floats(-0.25, 0.25), min_size=20, max_size=20))
 def test_reachable_boxes_contain_every_rollout(x0, inputs):
@@ -173,7 +174,7 @@ def test_face_presolve_decides_far_and_single_faces(window_model):
 # -- guide and strategy -------------------------------------------------------------------
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(st.lists(st.floats(-1, 1), min_size=4, max_size=4))
 def test_segment_hits_matches_sampling(coords):
     box = Polytope.from_box([-0.3, -0.2], [0.2, 0.4])
@@ -208,7 +209,7 @@ def test_region_centre_and_obstacle_polytope():
 # -- exact checks -------------------------------------------------------------------------
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25), deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_trace_checker_matches_the_public_kernels(seed):
     rng = np.random.default_rng(seed)

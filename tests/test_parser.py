@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+from helpers import examples
 from helpers import formulas
 from hypothesis import given
 from hypothesis import settings
@@ -331,13 +332,13 @@ def test_reserved_words_do_not_clash_with_names_that_contain_them():
 # Round trips
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(formulas(n_channels=4))
 def test_round_trip_through_str(phi):
     assert parse(str(phi)) == phi
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(formulas(n_channels=4))
 def test_round_trip_through_named_signals(phi):
     assert parse(to_string(phi, SIGNALS), signals=SIGNALS) == phi

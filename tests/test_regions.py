@@ -8,6 +8,7 @@ import itertools
 
 import numpy as np
 import pytest
+from helpers import examples
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -201,7 +202,7 @@ def test_signed_distance_is_the_euclidean_distance_to_the_faces():
     assert scaled.signed_distance([0.25, 0.0]) == pytest.approx(0.75 / np.sqrt(2))
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50), deadline=None)
 @given(
     st.floats(-3, 3, allow_nan=False),
     st.floats(-3, 3, allow_nan=False),

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from helpers import UNTIL_CONVENTIONS
 from helpers import assert_close
+from helpers import examples
 from helpers import formulas
 from helpers import reference_robustness
 from helpers import reference_trace
@@ -185,7 +186,7 @@ def test_second_identical_call_does_not_retrace_in_either_dtype(dtype):
 # Random formulas against the reference, float64 with x64 off
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(12), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=2, max_leaves=8, max_end=4),
     t=st.integers(0, 2),

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from helpers import UNTIL_CONVENTIONS
 from helpers import assert_close
+from helpers import examples
 from helpers import formulas
 from helpers import reference_robustness
 from hypothesis import HealthCheck
@@ -32,7 +33,7 @@ def pred(channel: int, coefficient: float = 1.0, bound: float = 0.0) -> Predicat
 NAV_LIKE = always(pred(0, -1.0, -2.0)) & eventually(pred(1), 2, 4)
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=2, max_leaves=8, max_end=4),
     t=st.integers(0, 2),

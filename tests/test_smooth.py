@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import examples
 from helpers import formulas
 from helpers import reference_trace
 from hypothesis import given
@@ -112,7 +113,7 @@ def test_golden_sliding_trace_equals_direct_window_sums():
 # Against the exact kernels on random formulas
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10), deadline=None)
 @given(
     formula=formulas(max_leaves=8, max_end=5),
     seed=st.integers(0, 2**31 - 1),
@@ -141,7 +142,7 @@ def test_within_bound_and_sound_below_exact(formula, seed, T, beta, until_conven
     assert (sound[finite] >= exact[finite] - bound - tol).all()
 
 
-@settings(max_examples=5, deadline=None)
+@settings(max_examples=examples(5), deadline=None)
 @given(formula=formulas(max_leaves=6, max_end=3, allow_unbounded=False),
        seed=st.integers(0, 2**31 - 1))
 def test_exact_kernel_agrees_with_reference_at_large_beta(formula, seed):

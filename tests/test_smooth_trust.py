@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import examples
 from helpers import formulas
 from helpers import reference_trace
 from hypothesis import given
@@ -95,13 +96,13 @@ _CASES = dict(
 )
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 @given(**_CASES)
 def test_sound_smooth_below_exact_on_random_float32_cases(formula, seed, beta, until, truncate):
     _check_sound_below_exact(formula, seed, beta, until, truncate, np.float32)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 @given(**_CASES)
 def test_sound_smooth_below_exact_on_random_float64_cases(formula, seed, beta, until, truncate):
     with jax.enable_x64(True):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import examples
 from helpers import formulas
 from hypothesis import given
 from hypothesis import settings
@@ -95,7 +96,7 @@ def test_mapping_with_a_gap_prints_the_unnamed_channel_as_an_index():
     assert parse(str(spec), signals={"x": 0, "z": 2}) == spec
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(formulas(n_channels=3), st.sampled_from([0.1, 0.2, 0.25, 1e-3, 3.0]))
 def test_parsed_random_formulas_print_back_in_seconds(phi, dt):
     names = ["x", "y", "z"]

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import examples
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -170,7 +171,7 @@ _angle = st.floats(-np.pi + 1e-6, np.pi - 1e-6)
 _rate = st.floats(-2.0, 2.0)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(theta=_angle, v=st.floats(0.01, 1.5), v_dot=_rate, omega=_rate,
        position=st.tuples(_rate, _rate))
 def test_inverse_then_forward_round_trips(theta, v, v_dot, omega, position):
@@ -181,7 +182,7 @@ def test_inverse_then_forward_round_trips(theta, v, v_dot, omega, position):
     np.testing.assert_allclose([float(b) for b in back], [v, v_dot, omega], rtol=1e-9, atol=1e-9)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(theta=_angle, v=st.floats(-1.5, 1.5).filter(lambda s: abs(s) > 0.01), v_dot=_rate,
        omega=_rate)
 def test_round_trip_with_heading_keeps_reversing_speed(theta, v, v_dot, omega):
@@ -191,7 +192,7 @@ def test_round_trip_with_heading_keeps_reversing_speed(theta, v, v_dot, omega):
     np.testing.assert_allclose([float(b) for b in back], [v, v_dot, omega], rtol=1e-9, atol=1e-9)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(velocity=st.tuples(_rate, _rate).filter(lambda p: np.hypot(*p) > 0.01),
        acceleration=st.tuples(_rate, _rate))
 def test_forward_then_inverse_round_trips(velocity, acceleration):

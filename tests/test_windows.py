@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import examples
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -47,7 +48,7 @@ def _jitted(name, width, option):
     return jax.jit(lambda l, r: windows.until_suffix(l, r, strict=option))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(series=_series(), data=st.data(), kind=st.sampled_from(["min", "max"]))
 def test_sliding_matches_brute_force(series, data, kind):
     x = np.stack(series)  # a batch of two
@@ -60,7 +61,7 @@ def test_sliding_matches_brute_force(series, data, kind):
     np.testing.assert_array_equal(got, np.array(expected))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(series=_series(), data=st.data(), strict=st.booleans())
 def test_until_window_matches_brute_force(series, data, strict):
     left, right = series
@@ -71,7 +72,7 @@ def test_until_window_matches_brute_force(series, data, strict):
     np.testing.assert_array_equal(got, _brute_until(left, right, width, strict))
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 @given(series=_series(), strict=st.booleans())
 def test_until_suffix_matches_brute_force(series, strict):
     left, right = series

@@ -365,7 +365,7 @@ def _cpu_engine(
                 engine = "native"
             else:
                 return None
-        return host.astype(dtype, copy=False), importlib.import_module(f"stljax.{engine}")
+        return host.astype(dtype, copy=False), importlib.import_module(f"stljax.kernels.{engine}")
     if engine != "auto":
         raise SignalError(f"engine={engine!r} cannot run this signal: {reason}")
     return None
