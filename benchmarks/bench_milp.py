@@ -13,8 +13,7 @@ Also a script: ``python benchmarks/bench_milp.py [--full | --issue] [--time-limi
 objective, gap, times and sizes, and the ratio of the standard encoding's solve time to ours
 (``--issue``: the sizes quoted in issue 5, e.g. ``narrow-passage@21``, ``go-to-goal@200``).
 ``--formulations NAME`` compares the formulation measures (tight M, reachable bounds, value
-cuts, cumulative window sums, convex-hull rows, symmetry breaking, a gradient warm start, lazy
-rows) on one scenario;
+cuts, a gradient warm start, lazy rows) on one scenario;
 ``--warm-vs-cold NAME ...`` times `plan_milp` cold and warm-started from a gradient plan;
 ``--tighten NAME ...`` times min-input plans cold, and from a gradient plan or the cold
 optimum with and without objective-cutoff bound tightening.
@@ -29,6 +28,8 @@ import time
 
 import pytest
 
+from planners.milp.lazy import LazyOptions
+from planners.milp.options import MilpOptions
 from planners.milp.planner import build_model
 from planners.milp.planner import plan_from_solution
 from planners.milp.planner import plan_milp
@@ -65,7 +66,7 @@ ISSUE = {
     "multi-waypoint@300": ("multi-waypoint", None),
 }
 
-# (label, keyword arguments of build_model, HiGHS threads)
+# (label, {"big_m": scenario option, "encoding": MilpOptions field, "lazy": plan_milp}, threads)
 VARIANTS = {
     "ours-lazy-1thr": ({"encoding": "strong", "big_m": "tight", "lazy": True}, 1),
     "ours-tight-1thr": ({"encoding": "strong", "big_m": "tight"}, 1),
@@ -93,6 +94,21 @@ def scenario(name: str, full: bool = FULL) -> Scenario:
     return sc.with_constants(**small)
 
 
+def build_variant(sc: Scenario, kwargs: dict):
+    """`build_model` of a `VARIANTS` entry (its big-M and encoding)."""
+    return build_model(sc.with_options(big_m=kwargs.get("big_m")),
+                       MilpOptions(encoding=kwargs.get("encoding", "strong")))
+
+
+def plan_with(sc: Scenario, *, time_limit: float, threads: int | None = None,
+              warm_start=None, **options):
+    """`plan_milp` with the benchmark's gaps (`_gaps`), a time limit and `MilpOptions` fields."""
+    gaps = _gaps(sc)
+    sc = sc.with_options(time_limit=time_limit, threads=threads, mip_rel_gap=gaps["mip_rel_gap"])
+    return plan_milp(sc, MilpOptions(mip_abs_gap=gaps["mip_abs_gap"], **options),
+                     warm_start=warm_start)
+
+
 def _info(benchmark, model) -> None:
     size = model.size
     benchmark.extra_info.update(
@@ -107,7 +123,7 @@ def test_build(benchmark, name, variant):
     benchmark.group = f"build {name}"
     sc = scenario(name)
     kwargs, _ = VARIANTS[variant]
-    model = benchmark(build_model, sc, **kwargs)
+    model = benchmark(build_variant, sc, kwargs)
     _info(benchmark, model)
     assert model.size.n_rows > 0
 
@@ -130,7 +146,7 @@ def test_solve_lazy(benchmark, name):
     benchmark.group = f"solve {name}"
     sc = scenario(name)
     plan = benchmark.pedantic(
-        plan_milp, args=(sc,), kwargs=dict(time_limit=TIME_LIMIT, threads=1, **_gaps(sc)),
+        plan_with, args=(sc,), kwargs=dict(time_limit=TIME_LIMIT, threads=1),
         rounds=1, iterations=1)
     size = plan.model_size
     benchmark.extra_info.update(
@@ -149,10 +165,9 @@ def test_solve_tightened(benchmark, name):
     (`planners.milp.tighten`: the bounds' LPs, every round's build and solve included)."""
     benchmark.group = f"solve {name}"
     sc = scenario(name).with_options(threads=1)
-    cold = plan_milp(sc, time_limit=TIME_LIMIT, **_gaps(sc))
+    cold = plan_with(sc, time_limit=TIME_LIMIT, threads=1)
     plan = benchmark.pedantic(
-        lambda: plan_milp(sc, time_limit=TIME_LIMIT, warm_start=cold, tighten=True,
-                          **_gaps(sc)),
+        lambda: plan_with(sc, time_limit=TIME_LIMIT, threads=1, warm_start=cold, tighten=True),
         rounds=1, iterations=1)
     rounds = plan.info["tighten"]["rounds"]
     benchmark.extra_info.update(status=str(plan.status), objective=plan.objective,
@@ -170,7 +185,7 @@ def test_solve(benchmark, name, variant):
     kwargs, threads = VARIANTS[variant]
 
     def setup():
-        return (build_model(sc, **kwargs),), {}
+        return (build_variant(sc, kwargs),), {}
 
     def solve(model):
         return model, model.solve(time_limit=TIME_LIMIT, threads=threads, **_gaps(sc))
@@ -198,7 +213,7 @@ def run_table(names, *, full: bool, time_limit: float, variants=None) -> list[di
                 print(_format(rows[-1]), flush=True)
                 continue
             start = time.perf_counter()
-            model = build_model(sc, **kwargs)
+            model = build_variant(sc, kwargs)
             build = time.perf_counter() - start
             sol = model.solve(time_limit=time_limit, threads=threads, **_gaps(sc))
             row = {"scenario": name, "T": model.layout.state_cols.shape[0] - 1,
@@ -219,7 +234,7 @@ def _lazy_row(name: str, sc: Scenario, label: str, threads: int, time_limit: flo
 
     start = time.perf_counter()
     try:
-        plan = plan_milp(sc, time_limit=time_limit, threads=threads, **_gaps(sc))
+        plan = plan_with(sc, time_limit=time_limit, threads=threads)
     except SolverError as exc:
         print(f"  {name}: {exc}")
         return {"scenario": name, "T": sc.horizon, "variant": label, "status": "no plan",
@@ -247,7 +262,8 @@ def _format(row: dict) -> str:
             f"rows={row['rows']:5d} nodes={row['nodes']}")
 
 
-# The formulation study of issue 5 on one scenario: each measure alone and together.
+# The formulation study of issue 5 on one scenario: each measure alone and together (the
+# `MilpOptions` fields, ``big_m`` of the scenario; the removed experiments: docs/choices.md).
 FORMULATIONS = {
     "stlpy standard (M=1e3)": {"encoding": "standard", "big_m": 1000.0},
     "ours, M=1e3, no bounds/cuts": {"big_m": 1000.0, "reachability": False,
@@ -255,11 +271,8 @@ FORMULATIONS = {
     "ours, tight M (box)": {"reachability": False, "choice_cuts": False},
     "+ reachable bounds": {"choice_cuts": False},
     "+ value cuts (default)": {},
-    "+ cumulative window sums": {"cumulative_choices": True},
-    "+ convex-hull goal rows": {"region_hull": True},
-    "+ symmetry breaking": {"symmetry_breaking": True},
     "+ gradient warm start": {"warm_start": "gradient"},
-    "+ lazy row generation": {"lazy": True},
+    "+ lazy row generation": {"lazy": LazyOptions()},
 }
 
 
@@ -277,8 +290,11 @@ def run_formulations(name: str, *, full: bool, time_limit: float) -> None:
             print(f"  (gradient plan: exact rho {warm.exact_rho:.4g}, sum|u| "
                   f"{warm.input_l1:.4g}, {time.perf_counter() - start:.1f} s)")
             options["warm_start"] = warm
-        options.setdefault("lazy", False)
-        plan = plan_milp(sc, time_limit=time_limit, **options)
+        options.setdefault("lazy", None)
+        warm_start = options.pop("warm_start", None)
+        big_m = options.pop("big_m", None)
+        plan = plan_milp(sc.with_options(time_limit=time_limit, big_m=big_m),
+                         MilpOptions(**options), warm_start=warm_start)
         bound = plan.info.get("dual_bound")
         print(f"{label:30s} {str(plan.status):10s} obj={plan.objective:9.5g} "
               f"bound={bound if bound is None else round(bound, 5)!s:>9s} "
@@ -315,7 +331,10 @@ def run_warm_vs_cold(names, *, restarts: int = 64, repeat: int = 2,
             times, plan = [], None
             for _ in range(repeat):
                 start = time.perf_counter()
-                plan = plan_milp(sc, threads=1, time_limit=time_limit, **extra)
+                plan = plan_milp(sc.with_options(threads=1, time_limit=time_limit,
+                                                 big_m=extra.get("big_m")),
+                                 MilpOptions(encoding=extra.get("encoding", "strong")),
+                                 warm_start=extra.get("warm_start"))
                 times.append(time.perf_counter() - start)
             best[label] = (min(times), plan.objective)
         (std, obj_s), (cold, obj_c), (warm, obj_w) = best["standard"], best["cold"], best["warm"]
@@ -357,7 +376,7 @@ def run_tighten(names, *, time_limit: float = 300.0, threads: int | None = None)
             if extra.get("warm_start") == "cold":
                 extra = dict(extra, warm_start=cold)
             start = time.perf_counter()
-            plan = plan_milp(sc, time_limit=time_limit, **extra, **_gaps(sc))
+            plan = plan_with(sc, time_limit=time_limit, threads=threads, **extra)
             seconds = time.perf_counter() - start
             cold = plan if label == "cold" else cold
             rounds = plan.info.get("tighten", {}).get("rounds", [])

@@ -28,6 +28,7 @@ from bench_milp import scenario as bench_scenario  # noqa: E402
 
 from planners.milp.model import new_highs  # noqa: E402
 from planners.milp.model import plan_status  # noqa: E402
+from planners.milp.options import MilpOptions  # noqa: E402
 from planners.milp.planner import build_model  # noqa: E402
 from planners.scenarios.scenario import builtin_scenarios  # noqa: E402
 from planners.scenarios.scenario import load_scenario  # noqa: E402
@@ -100,7 +101,7 @@ def main(argv: list[str]) -> int:
     for name in names:
         sc = resolve(name)
         for encoding in ("strong", "standard"):
-            model = build_model(sc, encoding=encoding)
+            model = build_model(sc, MilpOptions(encoding=encoding))
             path = out_dir / f"{name.replace('@', '_T')}-{encoding}.mps"
             model.write_mps(path)
             size = model.size

@@ -6,6 +6,8 @@ from planners.errors import InfeasibleSpecError
 from planners.errors import ModelError
 from planners.gradient.planner import GradientOptions
 from planners.gradient.planner import plan_gradient
+from planners.milp.lazy import LazyOptions
+from planners.milp.options import MilpOptions
 from planners.milp.planner import plan_milp
 from planners.milp.warmstart import warm_start_solution
 from planners.models.dynamics import LinearSystem
@@ -41,9 +43,11 @@ __all__ = [
     "Comparison",
     "GradientOptions",
     "InfeasibleSpecError",
+    "LazyOptions",
     "LinearSystem",
     "LinearTrackingMPC",
     "LinearVsNonlinearResult",
+    "MilpOptions",
     "ModelError",
     "MpcResult",
     "MpcSpecError",

@@ -148,8 +148,8 @@ def test_cli_compare_usage_errors(capsys):
 def test_plan_milp_warm_started_from_the_gradient_planner(scenario):
     from planners.milp.planner import plan_milp
 
-    cold = plan_milp(scenario, threads=1)
-    warm = plan_milp(scenario, threads=1, warm_start="gradient")
+    cold = plan_milp(scenario.with_options(threads=1))
+    warm = plan_milp(scenario.with_options(threads=1), warm_start="gradient")
     seed = warm.info["warm_start"]
     assert seed["source"] == "gradient" and seed["seconds"] > 0
     assert seed["exact_rho"] >= 0  # stopped at its first plan that meets the spec

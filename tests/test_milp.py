@@ -19,6 +19,7 @@ import pytest
 from planners.errors import InfeasibleSpecError
 from planners.errors import SolverError
 from planners.milp.model import plan_status
+from planners.milp.options import MilpOptions
 from planners.milp.planner import build_model
 from planners.milp.planner import plan_from_solution
 from planners.milp.planner import plan_milp
@@ -111,7 +112,7 @@ MAX_RHO_CASES = [
                          ids=[c[0] for c in MAX_RHO_CASES])
 def test_max_rho_golden(name, formula, horizon, best, encoding):
     sc = integrator(formula, horizon=horizon)
-    plan = plan_milp(sc, encoding=encoding)
+    plan = plan_milp(sc, MilpOptions(encoding=encoding))
     check_plan(plan, sc)
     assert plan.status is PlanStatus.OPTIMAL
     assert plan.solver_rho == pytest.approx(best, abs=TOL)
@@ -153,7 +154,7 @@ def test_both_encodings_and_big_m_agree_on_a_scenario():
     sc = load_scenario("reach-avoid")
     values = []
     for encoding, big_m in (("strong", "tight"), ("strong", 1000.0), ("standard", 1000.0)):
-        plan = plan_milp(sc, encoding=encoding, big_m=big_m)
+        plan = plan_milp(sc.with_options(big_m=big_m), MilpOptions(encoding=encoding))
         check_plan(plan, sc)
         values.append(plan.exact_rho)
     assert max(values) - min(values) <= TOL
@@ -171,16 +172,12 @@ def test_conjunction_and_always_need_no_binary():
 
 def test_binary_counts_per_operator():
     sc = integrator(And((Eventually(ge(2.0), 2, 4), Always(Or((ge(1.0), le(-1.0))), 1, 4))))
-    model = build_model(sc, reachability=False)
+    model = build_model(sc, MilpOptions(reachability=False))
     stats = model.info.stats.binaries
     assert stats == {"eventually": 3, "or": 8}
     assert model.size.n_binary == 11
-    # with running sums the root window's 3 options also get 2 (`cumulative_choices`)
-    summed = build_model(sc, reachability=False, cumulative_choices=True)
-    assert summed.info.stats.binaries == {"eventually": 3, "eventually-cumulative": 2, "or": 8}
-    assert summed.size.n_binary == 13
     # stlpy's standard encoding: one binary per predicate and time.
-    standard = build_model(sc, encoding="standard")
+    standard = build_model(sc, MilpOptions(encoding="standard"))
     assert standard.size.n_binary == 3 + 2 * 4
 
 
@@ -189,48 +186,13 @@ def test_one_step_window_needs_no_binary():
     assert model.size.n_binary == 0
 
 
-def _columns_of(model, kind: str) -> np.ndarray:
-    codes = [c for c, name in model.arrays.kind_names.items() if name == kind]
-    return np.flatnonzero(np.isin(model.arrays.col_kind, codes))
-
-
-@pytest.mark.parametrize("spec", [
-    Eventually(ge(2.5), 0, 6),
-    # a disjunction of eventualities: one choice over (operand, time), operand-major
-    Or((Eventually(ge(4.5), 0, 6), Eventually(le(-2.5), 1, 6))),
-])
-def test_cumulative_sums_are_the_running_sums_of_the_window(spec):
-    sc = integrator(spec, horizon=6)
-    model = build_model(sc, reachability=False, choice_cuts=False, cumulative_choices=True)
-    z = _columns_of(model, "or" if isinstance(spec, Or) else "eventually")
-    g = _columns_of(model, ("or" if isinstance(spec, Or) else "eventually") + "-cumulative")
-    assert g.size == z.size - 1 > 0
-    assert model.integer_cols.size == z.size + g.size  # both binary
-    sol = model.solve()
-    assert sol.status == PlanStatus.OPTIMAL
-    np.testing.assert_allclose(sol.values[g], np.cumsum(sol.values[z])[:-1], atol=1e-9)
-    plain = build_model(sc, reachability=False, choice_cuts=False)
-    assert _columns_of(plain, "eventually-cumulative").size == 0
-    assert _columns_of(plain, "or-cumulative").size == 0
-    assert plain.solve().objective == pytest.approx(sol.objective, abs=1e-9)
-
-
-def test_cumulative_sums_only_for_root_windows():
-    # G F: one window per time of the always; their sums would cost n^2/2 nonzeros each
-    sc = integrator(Always(Eventually(ge(1.0), 0, 3), 0, 3), horizon=6)
-    model = build_model(sc, reachability=False, cumulative_choices=True)
-    assert "eventually-cumulative" not in model.info.stats.binaries
-    plan = plan_milp(sc, cumulative_choices=True)
-    check_plan(plan, sc)
-
-
 def test_reachability_drops_unreachable_window_steps():
     # x_t <= t: the goal x >= 2.5 cannot be met before t = 3, so only t = 3, 4, 5 get binaries.
     sc = integrator(Eventually(ge(2.5), 0, 5), objective="min-input", horizon=5)
     model = build_model(sc)
     assert model.info.stats.binaries == {"eventually": 3}
     # Without reachability only x_0 (fixed) is known to miss the goal.
-    assert build_model(sc, reachability=False).info.stats.binaries == {"eventually": 5}
+    assert build_model(sc, MilpOptions(reachability=False)).info.stats.binaries == {"eventually": 5}
     plan = plan_milp(sc)
     check_plan(plan, sc)
     assert plan.objective == pytest.approx(2.5)
@@ -240,19 +202,15 @@ def test_go_to_goal_model_size():
     sc = load_scenario("go-to-goal")
     # 4 obstacle faces at each step but the first (x0 is known to be outside) and 51 window
     # steps; nothing else is binary.
-    plain = build_model(sc, choice_cuts=False, reachability=False)
+    plain = build_model(sc, MilpOptions(choice_cuts=False, reachability=False))
     assert plain.info.stats.binaries == {"or": 4 * 200, "eventually": 51}
     assert plain.size.n_binary == 851
-    # and the window's 50 running sums
-    summed = build_model(sc, choice_cuts=False, reachability=False, cumulative_choices=True)
-    assert summed.info.stats.binaries == {"or": 4 * 200, "eventually": 51,
-                                          "eventually-cumulative": 50}
     # Early steps cannot reach the obstacle's margin box: those disjunctions need no binary.
-    model = build_model(sc, choice_cuts=False)
+    model = build_model(sc, MilpOptions(choice_cuts=False))
     assert model.info.stats.binaries["eventually"] == 51
     assert model.info.stats.binaries["or"] < 4 * 201
     assert model.info.stats.pruned_choices > 0
-    standard = build_model(sc, encoding="standard")
+    standard = build_model(sc, MilpOptions(encoding="standard"))
     assert standard.size.n_binary == 4 * 201 + 4 * 51
 
 
@@ -310,7 +268,7 @@ def test_every_highs_status_is_mapped():
 def test_time_limit_without_incumbent_is_a_clear_error():
     sc = load_scenario("go-to-goal")
     with pytest.raises(SolverError, match="without any feasible plan.*warm_start=.mpc. or"):
-        plan_milp(sc, time_limit=1e-4, choice_cuts=False)
+        plan_milp(sc.with_options(time_limit=1e-4), MilpOptions(choice_cuts=False))
 
 
 def test_time_limit_returns_the_warm_start_incumbent_with_its_gap():
@@ -325,7 +283,7 @@ def test_time_limit_returns_the_warm_start_incumbent_with_its_gap():
 
     states = rollout(sc.system, sc.x0, warm)
     assert exact_robustness(sc.formula, states, [0]) >= 0.2 - 1e-9
-    model = build_model(sc, choice_cuts=False)
+    model = build_model(sc, MilpOptions(choice_cuts=False))
     sol = model.solve(time_limit=0.2, warm_start=warm)
     assert sol.values is not None
     plan = plan_from_solution(model, sc, sol)
@@ -354,7 +312,7 @@ def test_quiet_unless_verbose():
 
 
 def test_verbose_shows_the_highs_log(capfd):
-    plan_milp(integrator(Eventually(ge(2.0), 0, 3)), verbose=True)
+    plan_milp(integrator(Eventually(ge(2.0), 0, 3)), MilpOptions(verbose=True))
     assert "rows" in capfd.readouterr().out
 
 
@@ -365,7 +323,7 @@ def test_verbose_shows_the_highs_log(capfd):
 def test_resolve_after_changing_the_initial_state():
     spec = And((Eventually(ge(2.0), 2, 4), Always(le(3.0), 0, 4)))
     sc = integrator(spec, objective="min-input")
-    model = build_model(sc, reachability=False, choice_cuts=False)
+    model = build_model(sc, MilpOptions(reachability=False, choice_cuts=False))
     first = plan_from_solution(model, sc, model.solve())
     assert first.objective == pytest.approx(2.0)
     model.set_fixed_states(np.array([[1.5]]))
@@ -386,7 +344,8 @@ def test_fixed_past_states():
     # Known history x = [-1, -0.5], then plan from x = -0.5 (index 1) onwards.
     spec = Eventually(ge(1.0), 0, 3)
     sc = integrator(spec, horizon=3)
-    model = build_model(sc, fixed_states=np.array([[-1.0], [-0.5]]), reachability=False)
+    model = build_model(sc, MilpOptions(reachability=False),
+                        fixed_states=np.array([[-1.0], [-0.5]]))
     plan = plan_from_solution(model, sc, model.solve())
     np.testing.assert_allclose(plan.states[:2, 0], [-1.0, -0.5])
     assert plan.exact_rho == pytest.approx(0.5, abs=TOL)  # x_3 <= -0.5 + 2
@@ -394,7 +353,7 @@ def test_fixed_past_states():
 
 def test_change_bounds_and_mps(tmp_path):
     sc = integrator(Eventually(ge(1.0), 0, 3), objective="min-input")
-    model = build_model(sc, reachability=False, choice_cuts=False)
+    model = build_model(sc, MilpOptions(reachability=False, choice_cuts=False))
     model.change_col_bounds(model.layout.input_cols.ravel(), -0.5, 0.5)  # slower inputs
     plan = plan_from_solution(model, sc, model.solve())
     assert np.abs(plan.inputs).max() <= 0.5 + 1e-9
@@ -409,7 +368,8 @@ def test_change_bounds_and_mps(tmp_path):
 def test_thread_counts_give_the_same_plan():
     sc = integrator(And((Eventually(ge(2.0), 2, 4), Always(Or((ge(1.0), le(-1.0))), 1, 4))),
                     objective="min-input")
-    objectives = {threads: plan_milp(sc, threads=threads).objective for threads in (1, 2, None)}
+    objectives = {threads: plan_milp(sc.with_options(threads=threads)).objective
+                  for threads in (1, 2, None)}
     assert max(objectives.values()) - min(objectives.values()) <= 1e-7
 
 

@@ -1,8 +1,8 @@
 """Lazy row generation (`planners.milp.lazy`): the same optimum as the full MILP, fewer binaries.
 
-Every lazy plan is compared with the full model's plan (``lazy=False``) on the same problem:
-the objectives agree to the MIP gap, and the plan meets the whole specification by the exact
-kernels (min-input: rho >= rho_min; max-rho: the solver's rho is the exact rho).
+Every lazy plan is compared with the full model's plan (``MilpOptions(lazy=None)``) on the same
+problem: the objectives agree to the MIP gap, and the plan meets the whole specification by the
+exact kernels (min-input: rho >= rho_min; max-rho: the solver's rho is the exact rho).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from planners.milp.lazy import LazyPart
 from planners.milp.lazy import needs_binaries
 from planners.milp.lazy import split_lazy
 from planners.milp.lazy import violated_instances
+from planners.milp.options import MilpOptions
 from planners.milp.planner import plan_milp
 from planners.models.dynamics import LinearSystem
 from planners.scenarios.scenario import PlannerOptions
@@ -52,8 +53,8 @@ def short_go_to_goal(**options):
     return sc.with_options(**options) if options else sc
 
 
-def check_against_full(sc, lazy_plan, **kwargs):
-    full = plan_milp(sc, lazy=False, **kwargs)
+def check_against_full(sc, lazy_plan):
+    full = plan_milp(sc, MilpOptions(lazy=None))
     assert lazy_plan.status.name == full.status.name == "OPTIMAL"
     scale = 1.0 + abs(full.objective)
     assert abs(lazy_plan.objective - full.objective) <= 2e-4 * scale
@@ -109,7 +110,7 @@ def test_violated_instances_use_the_exact_robustness():
 
 def test_go_to_goal_min_input_matches_the_full_model_with_fewer_binaries():
     sc = short_go_to_goal()
-    lazy = plan_milp(sc, lazy=ALWAYS_ALL)
+    lazy = plan_milp(sc, MilpOptions(lazy=ALWAYS_ALL))
     full = check_against_full(sc, lazy)
     info = lazy.info["lazy"]
     assert info["complete"] and info["rounds"] >= 2
@@ -120,7 +121,7 @@ def test_go_to_goal_min_input_matches_the_full_model_with_fewer_binaries():
 
 def test_max_rho_matches_the_full_model():
     sc = short_go_to_goal(objective="max-rho", input_weight=0.01)
-    lazy = plan_milp(sc, lazy=ALWAYS_ALL)
+    lazy = plan_milp(sc, MilpOptions(lazy=ALWAYS_ALL))
     check_against_full(sc, lazy)
     assert lazy.objective == pytest.approx(lazy.exact_rho - 0.01 * lazy.input_l1, abs=1e-6)
 
@@ -129,7 +130,7 @@ def test_max_rho_matches_the_full_model():
 def test_stlpy_scenarios_match_the_full_model(name):
     sc = load_scenario(name).with_constants(T=10) if name != "either-or" else (
         load_scenario(name).with_constants(T=10, dwell=2, latest=8))
-    check_against_full(sc, plan_milp(sc, lazy=LazyOptions(min_instances=0)))
+    check_against_full(sc, plan_milp(sc, MilpOptions(lazy=LazyOptions(min_instances=0))))
 
 
 def test_default_encodes_short_parts_whole():
@@ -138,7 +139,8 @@ def test_default_encodes_short_parts_whole():
 
 
 def test_full_fraction_activates_a_mostly_active_part_whole():
-    plan = plan_milp(short_go_to_goal(), lazy=LazyOptions(min_instances=0, full_fraction=0.0))
+    lazy = LazyOptions(min_instances=0, full_fraction=0.0)
+    plan = plan_milp(short_go_to_goal(), MilpOptions(lazy=lazy))
     info = plan.info["lazy"]
     assert info["active_instances"] == info["instances"] == [41]
     assert info["rounds"] == 2
@@ -146,15 +148,17 @@ def test_full_fraction_activates_a_mostly_active_part_whole():
 
 def test_dilation_activates_neighbours():
     sc = short_go_to_goal()
-    tight = plan_milp(sc, lazy=LazyOptions(dilation=0, min_instances=0, full_fraction=1.0))
-    wide = plan_milp(sc, lazy=LazyOptions(dilation=3, min_instances=0, full_fraction=1.0))
+    tight = plan_milp(sc, MilpOptions(lazy=LazyOptions(dilation=0, min_instances=0,
+                                                       full_fraction=1.0)))
+    wide = plan_milp(sc, MilpOptions(lazy=LazyOptions(dilation=3, min_instances=0,
+                                                      full_fraction=1.0)))
     assert wide.info["lazy"]["history"][1]["active"] > tight.info["lazy"]["history"][1]["active"]
     assert wide.objective == pytest.approx(tight.objective, rel=2e-4)
 
 
 def test_round_limit_falls_back_to_the_full_model():
     sc = short_go_to_goal()
-    plan = plan_milp(sc, lazy=LazyOptions(max_rounds=1, min_instances=0))
+    plan = plan_milp(sc, MilpOptions(lazy=LazyOptions(max_rounds=1, min_instances=0)))
     assert "lazy" not in plan.info  # the full model's plan
     check_against_full(sc, plan)
 
@@ -173,7 +177,7 @@ def test_infeasible_spec_is_reported_through_the_lazy_path():
 
 def test_time_limit_without_a_plan_is_a_clear_error():
     with pytest.raises(SolverError, match="without any feasible plan|time limit"):
-        plan_milp(short_go_to_goal(), time_limit=1e-9, lazy=ALWAYS_ALL)
+        plan_milp(short_go_to_goal().with_options(time_limit=1e-9), MilpOptions(lazy=ALWAYS_ALL))
 
 
 def test_time_limit_in_a_later_round_names_the_rounds(monkeypatch):
@@ -196,7 +200,7 @@ def test_time_limit_in_a_later_round_names_the_rounds(monkeypatch):
 
     monkeypatch.setattr(MilpModel, "solve", solve)
     with pytest.raises(SolverError, match=r"after 7\.2 s in 2 rounds of lazy row generation"):
-        plan_milp(short_go_to_goal(), lazy=ALWAYS_ALL, time_limit=30.0)
+        plan_milp(short_go_to_goal().with_options(time_limit=30.0), MilpOptions(lazy=ALWAYS_ALL))
 
 
 def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
@@ -207,7 +211,7 @@ def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
     from planners.milp.lazy import solve_lazy
 
     sc = short_go_to_goal()
-    reference = plan_milp(sc, lazy=False)
+    reference = plan_milp(sc, MilpOptions(lazy=None))
 
     def first_round_only(build, solve, parts, signal_of, threshold_of, **kwargs):
         done = solve_lazy(build, solve, parts, signal_of, threshold_of,
@@ -218,7 +222,8 @@ def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
                           done.solve_time, done.history)
 
     monkeypatch.setattr(milp, "solve_lazy", first_round_only)
-    plan = plan_milp(sc, lazy=ALWAYS_ALL, warm_start=reference, time_limit=30.0, tighten=False)
+    plan = plan_milp(sc.with_options(time_limit=30.0), MilpOptions(lazy=ALWAYS_ALL),
+                     warm_start=reference)
     assert plan.status.has_plan
     assert plan.info["lazy"]["fallback"] == "the warm start in the full model"
     assert plan.info["lazy"]["bound"] <= reference.objective + 1e-6
@@ -228,7 +233,7 @@ def test_out_of_time_with_a_warm_start_returns_the_best_full_plan(monkeypatch):
     # without a warm start the same situation is a clear error
     with pytest.raises(SolverError,
                        match="ran out after 1 rounds of lazy row generation.*give a warm start"):
-        plan_milp(sc, lazy=ALWAYS_ALL, time_limit=30.0)
+        plan_milp(sc.with_options(time_limit=30.0), MilpOptions(lazy=ALWAYS_ALL))
 
 
 @pytest.mark.parametrize("bad", [dict(dilation=-1), dict(max_rounds=0), dict(min_instances=1.5),
@@ -270,12 +275,12 @@ def test_random_always_conjuncts_keep_the_optimum(body, other, start, width, x0)
     T = horizon(spec) + 1
     sc = free_scenario(spec, T, x0, "max-rho")
     try:
-        full = plan_milp(sc, lazy=False, mip_rel_gap=1e-8)
+        full = plan_milp(sc.with_options(mip_rel_gap=1e-8), MilpOptions(lazy=None))
     except InfeasibleSpecError:
         with pytest.raises(InfeasibleSpecError):
-            plan_milp(sc, lazy=ALWAYS_ALL)
+            plan_milp(sc, MilpOptions(lazy=ALWAYS_ALL))
         return
-    lazy = plan_milp(sc, lazy=ALWAYS_ALL, mip_rel_gap=1e-8)
+    lazy = plan_milp(sc.with_options(mip_rel_gap=1e-8), MilpOptions(lazy=ALWAYS_ALL))
     if not np.isfinite(full.exact_rho):
         assert lazy.exact_rho == full.exact_rho
         return
@@ -285,6 +290,6 @@ def test_random_always_conjuncts_keep_the_optimum(body, other, start, width, x0)
 
 def test_plan_summary_shows_the_lazy_rounds():
     sc = short_go_to_goal()
-    lazy = summary_table(sc, plan_milp(sc, lazy=ALWAYS_ALL))
+    lazy = summary_table(sc, plan_milp(sc, MilpOptions(lazy=ALWAYS_ALL)))
     assert "lazy rows" in lazy and "of 41" in lazy
-    assert "lazy rows" not in summary_table(sc, plan_milp(sc, lazy=False))
+    assert "lazy rows" not in summary_table(sc, plan_milp(sc, MilpOptions(lazy=None)))

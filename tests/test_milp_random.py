@@ -19,6 +19,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 
 from planners.errors import InfeasibleSpecError
+from planners.milp.options import MilpOptions
 from planners.milp.planner import plan_milp
 from planners.models.dynamics import LinearSystem
 from planners.scenarios.scenario import PlannerOptions
@@ -52,7 +53,7 @@ def run_case(formula, extra, x0, encoding):
     T = max(horizon(formula), 1) + extra
     rng = np.random.default_rng(0)
     try:
-        plan = plan_milp(scenario(formula, T, x0, "max-rho"), encoding=encoding)
+        plan = plan_milp(scenario(formula, T, x0, "max-rho"), MilpOptions(encoding=encoding))
     except InfeasibleSpecError:
         assert sampled_best(formula, T, x0, rng) == -np.inf
         return
@@ -67,11 +68,11 @@ def run_case(formula, extra, x0, encoding):
     if abs(best) <= TOL:  # rho* = 0 up to rounding: feasible or not, both are right
         return
     if best > 0:
-        q = plan_milp(feasible, encoding=encoding)
+        q = plan_milp(feasible, MilpOptions(encoding=encoding))
         assert q.exact_rho >= rho_min - TOL
     else:
         with pytest.raises(InfeasibleSpecError) as info:
-            plan_milp(feasible, encoding=encoding)
+            plan_milp(feasible, MilpOptions(encoding=encoding))
         assert info.value.best_rho == pytest.approx(best, abs=TOL)
 
 
@@ -99,7 +100,7 @@ def test_random_formulas_constant_big_m_matches_tight(formula, x0):
         tight = plan_milp(sc)
     except InfeasibleSpecError:
         return
-    paper = plan_milp(sc, big_m=1000.0)
+    paper = plan_milp(sc.with_options(big_m=1000.0))
     if np.isfinite(tight.exact_rho):
         assert paper.exact_rho == pytest.approx(tight.exact_rho, abs=TOL)
         assert abs(paper.solver_rho - paper.exact_rho) <= TOL
@@ -116,9 +117,9 @@ def test_random_formulas_formulation_options_keep_the_optimum(formula, x0):
     if not np.isfinite(best) or best <= TOL:
         return
     sc = scenario(formula, T, x0, "min-input", best / 2)
-    plain = plan_milp(sc, mip_rel_gap=1e-8, choice_cuts=False)
-    for options in ({"symmetry_breaking": True}, {"region_hull": True}, {"choice_cuts": True},
-                    {"cumulative_choices": True}):
-        plan = plan_milp(sc, mip_rel_gap=1e-8, **options)
+    sc = sc.with_options(mip_rel_gap=1e-8)
+    plain = plan_milp(sc, MilpOptions(choice_cuts=False))
+    for options in (MilpOptions(choice_cuts=True), MilpOptions(reachability=False)):
+        plan = plan_milp(sc, options)
         assert plan.exact_rho >= best / 2 - TOL
         assert plan.objective == pytest.approx(plain.objective, rel=1e-6, abs=1e-6), options

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from planners.errors import InfeasibleSpecError
+from planners.milp.options import MilpOptions
 from planners.milp.planner import plan_milp
 from planners.plots.scene import plot_plan
 from planners.plots.scene import region_roles
@@ -57,7 +58,7 @@ def recheck(plan, sc):
 @pytest.mark.parametrize("name", list(SMALL))
 def test_every_builtin_plans_and_rechecks(name):
     sc = small(name)
-    plan = plan_milp(sc, time_limit=30)
+    plan = plan_milp(sc.with_options(time_limit=30))
     assert plan.status.has_plan
     recheck(plan, sc)
     assert plan.model_size.n_binary > 0
@@ -66,20 +67,17 @@ def test_every_builtin_plans_and_rechecks(name):
 @pytest.mark.parametrize("name", ["go-to-goal", "either-or", "narrow-passage"])
 def test_formulation_options_keep_the_optimum(name):
     sc = small(name)
-    reference = plan_milp(sc, mip_rel_gap=1e-7)
+    reference = plan_milp(sc.with_options(mip_rel_gap=1e-7))
     recheck(reference, sc)
+    sc = sc.with_options(mip_rel_gap=1e-7)
     variants = [
-        {"choice_cuts": False},
-        {"symmetry_breaking": True},
-        {"cumulative_choices": True},
-        {"reachability": False},
-        {"big_m": 1000.0},
-        {"encoding": "standard"},
+        (sc, MilpOptions(choice_cuts=False)),
+        (sc, MilpOptions(reachability=False)),
+        (sc.with_options(big_m=1000.0), MilpOptions()),
+        (sc, MilpOptions(encoding="standard")),
     ]
-    if sc.options.objective == "min-input":
-        variants.append({"region_hull": True})
-    for options in variants:
-        plan = plan_milp(sc, mip_rel_gap=1e-7, **options)
+    for variant, options in variants:
+        plan = plan_milp(variant, options)
         recheck(plan, sc)
         assert plan.objective == pytest.approx(reference.objective, rel=1e-6, abs=1e-6), options
 
@@ -98,7 +96,8 @@ def test_value_cuts_close_the_goal_window_at_the_root():
     # bound is the cheapest reachable window time and no branching is needed.
     sc = dataclasses.replace(load_scenario("go-to-goal"),
                              spec="ev_[15,20](X(1:2,t) in goal)")
-    plan = plan_milp(sc, horizon=200, waiting=False)  # the window as given, not its end
+    # the window as given, not its end
+    plan = plan_milp(sc.with_options(horizon=200), MilpOptions(waiting=False))
     recheck(plan, sc)
     assert plan.info["node_count"] <= 1
     assert plan.info["choice_cuts"]["options"] == 51
@@ -107,19 +106,21 @@ def test_value_cuts_close_the_goal_window_at_the_root():
 def test_value_cuts_by_default_except_for_warm_started_max_rho():
     # the goal window as given (from rest the waiting reduction leaves no window to cut)
     sc = small("go-to-goal")
-    cold = plan_milp(sc.with_options(objective="max-rho"), waiting=False)
+    cold = plan_milp(sc.with_options(objective="max-rho"), MilpOptions(waiting=False))
     assert cold.info["choice_cuts"]["options"] > 0
     # from a warm start a max-rho plan skips them (the root settles it; their LPs cost time)
-    warm = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold, waiting=False)
+    warm = plan_milp(sc.with_options(objective="max-rho"), MilpOptions(waiting=False),
+                     warm_start=cold)
     recheck(warm, sc)
     assert warm.info["choice_cuts"] is None
     assert warm.objective == pytest.approx(cold.objective, abs=1e-6)
-    asked = plan_milp(sc.with_options(objective="max-rho"), warm_start=cold, choice_cuts=True,
-                      waiting=False)
+    asked = plan_milp(sc.with_options(objective="max-rho"),
+                      MilpOptions(choice_cuts=True, waiting=False), warm_start=cold)
     assert asked.info["choice_cuts"]["options"] > 0
     # a min-input proof needs the bound they give: kept with a warm start
-    plan = plan_milp(sc, waiting=False)
-    assert plan_milp(sc, warm_start=plan, waiting=False).info["choice_cuts"]["options"] > 0
+    plan = plan_milp(sc, MilpOptions(waiting=False))
+    again = plan_milp(sc, MilpOptions(waiting=False), warm_start=plan)
+    assert again.info["choice_cuts"]["options"] > 0
 
 
 def test_region_roles_and_figure(tmp_path):

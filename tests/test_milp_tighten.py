@@ -15,6 +15,7 @@ import pytest
 
 import planners.milp.tighten as milp_tighten
 from planners.cli.commands.plan import summary_table
+from planners.milp.options import MilpOptions
 from planners.milp.planner import build_model
 from planners.milp.planner import plan_from_solution
 from planners.milp.planner import plan_milp
@@ -35,7 +36,7 @@ def scenario():
 
 @pytest.fixture(scope="module")
 def cold(scenario):
-    return plan_milp(scenario, tighten=False)
+    return plan_milp(scenario, MilpOptions(tighten=False))
 
 
 def test_bounds_contain_every_plan_within_the_cutoff(scenario, cold):
@@ -93,7 +94,7 @@ def test_tightened_bounds_drop_binaries_and_keep_the_optimum(scenario, cold):
 
 
 def test_plan_milp_tightens_from_a_warm_start(scenario, cold):
-    plan = plan_milp(scenario, warm_start=cold, tighten=True)
+    plan = plan_milp(scenario, MilpOptions(tighten=True), warm_start=cold)
     rounds = plan.info["tighten"]["rounds"]
     assert rounds and rounds[0]["cutoff"] >= cold.objective
     assert rounds[-1]["binaries"] == plan.model_size.n_binary
@@ -110,7 +111,7 @@ def test_plan_milp_tightens_from_a_warm_start(scenario, cold):
 @pytest.fixture(scope="module")
 def costlier(scenario):
     """A plan that meets the spec with a larger margin: feasible here, and costlier."""
-    return plan_milp(scenario.with_options(rho_min=0.23), tighten=False)
+    return plan_milp(scenario.with_options(rho_min=0.23), MilpOptions(tighten=False))
 
 
 def _solves(model_solutions):
@@ -184,14 +185,14 @@ def test_solve_tightened_needs_a_warm_start_that_meets_the_spec(scenario, cold):
 
 def test_a_warm_start_that_misses_the_spec_is_not_a_cutoff(scenario, cold):
     # zero inputs stay at x0, outside the goal: no cutoff, the usual solve
-    plan = plan_milp(scenario, warm_start=np.zeros_like(cold.inputs), tighten=True)
+    plan = plan_milp(scenario, MilpOptions(tighten=True), warm_start=np.zeros_like(cold.inputs))
     assert "tighten" not in plan.info
     assert plan.objective == pytest.approx(cold.objective, rel=2e-4)
 
 
 def test_max_rho_is_not_tightened(scenario, cold):
     sc = scenario.with_options(objective="max-rho")
-    plan = plan_milp(sc, warm_start=cold, tighten=True)
+    plan = plan_milp(sc, MilpOptions(tighten=True), warm_start=cold)
     assert "tighten" not in plan.info
 
 
@@ -260,7 +261,7 @@ def test_plan_milp_starts_from_the_polished_warm_start(scenario, cold, costlier,
         return out
 
     monkeypatch.setattr(MilpModel, "polish_solution", spy)
-    plan = plan_milp(scenario, warm_start=costlier, lazy=False)
+    plan = plan_milp(scenario, MilpOptions(lazy=None), warm_start=costlier)
     assert plan.info["warm_start_used"] is True
     assert len(seen) == 1 and seen[0][0] == pytest.approx(costlier.objective, rel=1e-6)
     assert seen[0][1] < costlier.objective - 1.0
@@ -272,7 +273,7 @@ def test_plan_milp_starts_from_the_polished_warm_start(scenario, cold, costlier,
     assert solution.warm_start_objective == pytest.approx(costlier.objective, rel=1e-6)
     # max-rho reports the start's rho (HiGHS minimises -rho): above the warm plan's own
     sc = scenario.with_options(objective="max-rho")
-    rho_plan = plan_milp(sc, warm_start=costlier, lazy=False)
+    rho_plan = plan_milp(sc, MilpOptions(lazy=None), warm_start=costlier)
     assert rho_plan.info["warm_start_objective"] > costlier.exact_rho + 0.01
     rho_plan = dataclasses.replace(rho_plan, info={**rho_plan.info, "warm_start": {
         "source": "gradient", "exact_rho": costlier.exact_rho, "seconds": 0.1,
@@ -323,7 +324,7 @@ def test_an_mpc_run_shorter_than_the_horizon_is_padded_with_zeros(scenario, monk
 
 def test_an_mpc_seed_that_misses_the_spec_is_reported_unused(scenario, cold):
     # a goal window of [3, 4] s is too short for the MPC from x0: no cutoff, the cold optimum
-    plan = plan_milp(scenario, warm_start="mpc", tighten=True)
+    plan = plan_milp(scenario, MilpOptions(tighten=True), warm_start="mpc")
     seed = plan.info["warm_start"]
     assert seed["source"] == "mpc" and seed["exact_rho"] < scenario.options.rho_min
     assert "tighten" not in plan.info and plan.info["warm_start_used"] is False

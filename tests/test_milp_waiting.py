@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from planners.cli.commands.plan import summary_table
+from planners.milp.options import MilpOptions
 from planners.milp.planner import plan_milp
 from planners.milp.planner import read_coordinates
 from planners.milp.waiting import waiting_reduction
@@ -89,7 +90,7 @@ def test_a_state_formula_at_time_zero_may_stay(scenario):
 
 
 def test_shift_delays_the_last_goal_visit_onto_the_window_end(scenario):
-    free = plan_milp(scenario, waiting=False)
+    free = plan_milp(scenario, MilpOptions(waiting=False))
     reduction = _reduce(scenario)
     sc = scenario
     shifted = reduction.shift(free.inputs, sc.system, sc.x0, sc.options.rho_min)
@@ -114,7 +115,7 @@ def test_same_optimal_cost_with_and_without_the_reduction(scenario, spec, x0):
     if x0 is not None:
         sc = dataclasses.replace(sc, x0=np.asarray(x0, float))
     reduced = plan_milp(sc)
-    free = plan_milp(sc, waiting=False)
+    free = plan_milp(sc, MilpOptions(waiting=False))
     assert "waiting" in reduced.info and "waiting" not in free.info
     assert reduced.status.name == free.status.name == "OPTIMAL"
     assert reduced.objective == pytest.approx(free.objective, rel=2e-4, abs=1e-6)
@@ -134,7 +135,7 @@ def test_max_rho_keeps_its_optimum_and_the_exact_rho(name, spec, weight):
     sc = (_with_spec(sc, spec) if spec else sc.with_constants(T=10)).with_options(
         objective="max-rho", input_weight=weight, threads=1)
     reduced = plan_milp(sc)
-    free = plan_milp(sc, waiting=False)
+    free = plan_milp(sc, MilpOptions(waiting=False))
     assert "waiting" in reduced.info and "waiting" not in free.info
     assert reduced.status.name == free.status.name == "OPTIMAL"
     assert reduced.objective == pytest.approx(free.objective, abs=1e-6)
@@ -149,13 +150,14 @@ def test_max_rho_keeps_its_optimum_and_the_exact_rho(name, spec, weight):
 def test_a_warm_start_that_meets_the_goal_early_is_delayed_and_used(scenario):
     # a plan that reaches the goal by 3.8 s: it meets the spec, but not the reduced one
     early = plan_milp(_with_spec(scenario, "alw(not(X(1:2,t) in obstacle)) and "
-                                 "ev_[3.6,3.8](X(1:2,t) in goal)"), horizon=40, waiting=False)
+                                 "ev_[3.6,3.8](X(1:2,t) in goal)").with_options(horizon=40),
+                      MilpOptions(waiting=False))
     signal = early.signal
     goal = _reduce(scenario).goal.child
     assert float(robustness(goal, signal, 40)) < scenario.options.rho_min
-    best = plan_milp(scenario, waiting=False)
+    best = plan_milp(scenario, MilpOptions(waiting=False))
     for tighten in (False, True):
-        plan = plan_milp(scenario, warm_start=early, tighten=tighten)
+        plan = plan_milp(scenario, MilpOptions(tighten=tighten), warm_start=early)
         assert plan.info["warm_start_used"] is True
         assert "waiting" in plan.info
         assert plan.objective == pytest.approx(best.objective, rel=2e-4, abs=1e-6)

@@ -154,8 +154,8 @@ def test_plan_tighten_that_did_nothing_says_so(monkeypatch, capsys):
 
     real = planners.milp.planner.plan_milp
 
-    def missed(scenario, **kwargs):  # as when the warm start misses the spec: no rounds
-        return real(scenario, **dict(kwargs, warm_start=None, tighten=False))
+    def missed(scenario, options, **kwargs):  # as when the warm start misses the spec
+        return real(scenario, replace(options, tighten=False), warm_start=None)
 
     monkeypatch.setattr(planners.milp.planner, "plan_milp", missed)
     code = main(["plan", "reach-avoid", "--objective", "min-input", "--tighten",
@@ -193,9 +193,9 @@ def test_infeasible_message_says_best_found_when_the_search_stopped(far_goal, mo
 
     real = planners.milp.planner.plan_milp
 
-    def time_limited(scenario, **kwargs):  # the diagnosis's max-rho search at its time limit
-        plan = real(scenario, **kwargs)
-        if kwargs.get("objective") == "max-rho":
+    def time_limited(scenario, *args, **kwargs):  # the diagnosis's max-rho search at its limit
+        plan = real(scenario, *args, **kwargs)
+        if scenario.options.objective == "max-rho":
             plan = dataclasses.replace(plan, status=PlanStatus.TIME_LIMIT)
         return plan
 

@@ -511,8 +511,7 @@ def build_milp(
     objective: str = "min-input", rho_min: float = 0.0, input_weight: float = 0.0,
     big_m: str | float = "tight", reachability: bool = True, encoding: str = "strong",
     eval_times: np.ndarray | None = None, truncate: bool = False, choice_cuts: bool = True,
-    region_hull: bool = False, symmetry_breaking: bool = False,
-    cumulative_choices: bool = False, verbose: bool = False,
+    verbose: bool = False,
     rho_bounds: tuple[float, float] | None = None,
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
     step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
@@ -532,16 +531,10 @@ def build_milp(
         big_m: ``"tight"`` or a constant M.
         reachability: tighten the bounds used for big-M with the states reachable per step.
         encoding: ``"strong"`` (`planners.milp.encoding.strong`) or ``"standard"`` (stlpy-style
-        baseline,
-            always with its constant M, 1000 unless ``big_m`` is a number).
+            baseline, always with its constant M, 1000 unless ``big_m`` is a number).
         eval_times: signal indices where the formula must hold (default: 0).
         truncate: cut windows at the horizon instead of raising.
         choice_cuts: add a value cut for every root-level eventually (see `_choice_cuts`).
-        region_hull: perspective rows for region options of choices (see
-            `planners.milp.encoding.strong.SpecEncoder`; min-input only).
-        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
-        cumulative_choices: binary running sums over the options of root-level windows
-            (`planners.milp.encoding.strong.SpecEncoder` ``cumulative``).
         rho_bounds: bounds of the robustness column to use instead of those computed from the
             state bounds (the value-cut sub-models use their parent's).
         requirements: further ``(formula in NNF, signal indices)`` pairs that must hold (with
@@ -675,14 +668,9 @@ def build_milp(
             hi_b = rho_hi if np.isfinite(rho_hi) else np.inf
             rho_col = int(b.add_cols(1, lo_b, hi_b, cost=-1.0, kind="rho")[0])
             encoder = SpecEncoder(b, signal, margin=0.0, rho_col=rho_col, rho_lower=lo_b,
-                                  rho_upper=hi_b, big_m=big_m, truncate=truncate,
-                                  symmetry_breaking=symmetry_breaking,
-                                  cumulative=cumulative_choices)
+                                  rho_upper=hi_b, big_m=big_m, truncate=truncate)
         else:
-            encoder = SpecEncoder(b, signal, margin=rho_min, big_m=big_m, truncate=truncate,
-                                  region_hull=region_hull,
-                                  symmetry_breaking=symmetry_breaking,
-                                  cumulative=cumulative_choices)
+            encoder = SpecEncoder(b, signal, margin=rho_min, big_m=big_m, truncate=truncate)
     else:
         const_m = 1000.0 if big_m == "tight" else float(big_m)
         if objective == "max-rho":
@@ -704,7 +692,7 @@ def build_milp(
                    state_lower=x_lo, state_upper=x_hi, input_lower=u_lo, input_upper=u_hi,
                    objective=objective, rho_min=rho_min, big_m=big_m,
                    reachability=reachability, eval_times=times, truncate=truncate,
-                   region_hull=region_hull, rho_bounds=(rho_lo, rho_hi),
+                   rho_bounds=(rho_lo, rho_hi),
                    step_bounds=step_bounds)
         cut_info = _choice_cuts(b, encoder.choices, sub, abs_cols, rho_col)
         cut_info["time"] = time.perf_counter() - cut_start

@@ -43,12 +43,13 @@ from planners.errors import InfeasibleWitness
 from planners.errors import SolverError
 from planners.milp.diagnosis import check_regions
 from planners.milp.diagnosis import witness_from_plan
-from planners.milp.lazy import LazyOptions
 from planners.milp.lazy import solve_lazy
 from planners.milp.lazy import split_lazy
 from planners.milp.model import MilpModel
 from planners.milp.model import MilpSolution
 from planners.milp.model import build_milp
+from planners.milp.options import ENCODINGS  # noqa: F401 (re-exported)
+from planners.milp.options import MilpOptions
 from planners.milp.tighten import solve_tightened
 from planners.milp.waiting import WaitingReduction
 from planners.milp.waiting import waiting_reduction
@@ -61,54 +62,38 @@ from stljax.language.formula import nnf
 from stljax.language.formula import predicates
 from stljax.language.printing import to_string
 
-ENCODINGS = ("strong", "standard")
-
 # Gaps: HiGHS's defaults for the input cost; for max-rho the solver's rho must match the exact
 # robustness of its own trajectory to 1e-6, which holds once the absolute gap is below that.
 _DEFAULT_GAPS = {"min-input": (1e-4, 1e-6), "max-rho": (1e-6, 1e-7)}
 
 
 def build_model(
-    scenario: Scenario, *, objective: str | None = None, rho_min: float | None = None,
-    big_m: str | float | None = None, horizon: int | None = None,
-    input_weight: float | None = None, encoding: str = "strong", reachability: bool = True,
-    choice_cuts: bool = True, region_hull: bool = False, symmetry_breaking: bool = False,
-    cumulative_choices: bool = False, fixed_states: np.ndarray | None = None,
-    eval_times: np.ndarray | None = None,
-    truncate: bool = False, verbose: bool = False, formula_nnf: Formula | None = None,
+    scenario: Scenario, options: MilpOptions | None = None, *,
+    fixed_states: np.ndarray | None = None, eval_times: np.ndarray | None = None,
+    truncate: bool = False, formula_nnf: Formula | None = None,
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
     step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MilpModel:
     """Build (and pass to HiGHS) the MILP of a scenario without solving it.
 
     Args:
-        scenario: the problem; its `PlannerOptions` give the defaults of the options below.
-        objective, rho_min, big_m, horizon, input_weight: override the scenario's options.
-        encoding: ``"strong"`` (ours) or ``"standard"`` (stlpy's, the benchmark baseline).
-        reachability: tighten big-M values with the states reachable from x0 per step (makes
-            the model specific to x0; use False for a model whose fixed states will change).
-        choice_cuts: value cuts on root-level eventually windows (also x0-specific).
-        region_hull: perspective (convex-hull) rows instead of big-M for region options of
-            eventually windows and disjunctions (min-input only).
-        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates (the
-            chosen face of an obstacle is the first one that holds).
-        cumulative_choices: binary running sums over the options of root-level eventually
-            windows, for branch and bound to split a window in halves (see
-            `planners.milp.encoding.strong.SpecEncoder`).
+        scenario: the problem; its `PlannerOptions` give the objective, rho_min, big-M,
+            horizon and input weight (change them with ``scenario.with_options(...)``).
+        options: `MilpOptions` (default: ``MilpOptions()``); of them the encoding,
+            ``reachability`` (makes the model specific to x0; use False for a model whose
+            fixed states will change), ``choice_cuts`` (None: on; also x0-specific) and
+            ``verbose`` apply here.
         fixed_states: ``(k, n)`` leading states fixed (default: just ``x0``).
         eval_times: signal indices at which the spec must hold (default ``[0]``).
         truncate: truncated semantics at the horizon's end instead of an error.
-        verbose: HiGHS console output.
         formula_nnf: encode this NNF formula instead of the scenario's (a part of it: the
             base of lazy row generation, `planners.milp.lazy`).
         requirements: further ``(NNF formula, signal indices)`` pairs (see `build_milp`).
         step_bounds: per-step state bounds (see `build_milp`; `planners.milp.tighten`).
     """
-    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
-                               horizon=horizon, input_weight=input_weight)
+    options = _options(options)
+    sc = scenario
     opts = sc.options
-    if encoding not in ENCODINGS:
-        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
     system = sc.system
     fixed = sc.x0[None, :] if fixed_states is None else np.atleast_2d(
         np.asarray(fixed_states, float))
@@ -116,7 +101,7 @@ def build_model(
         raise ValueError(f"fixed_states must have {system.n_states} columns, got {fixed.shape}")
     times = np.asarray([0] if eval_times is None else eval_times, np.int64)
     T = sc.horizon
-    if horizon is None and sc.options.horizon is None:
+    if opts.horizon is None:
         T = max(T + int(times.max()), fixed.shape[0] - 1, 1)
     formula = nnf(sc.formula) if formula_nnf is None else formula_nnf
     if opts.objective == "min-input":
@@ -127,11 +112,9 @@ def build_model(
             state_lower=sc.state_lower, state_upper=sc.state_upper,
             input_lower=sc.input_lower, input_upper=sc.input_upper,
             objective=opts.objective, rho_min=opts.rho_min, input_weight=opts.input_weight,
-            big_m=opts.big_m, reachability=reachability, encoding=encoding,
-            eval_times=times, truncate=truncate, choice_cuts=choice_cuts,
-            region_hull=region_hull, symmetry_breaking=symmetry_breaking,
-            cumulative_choices=cumulative_choices, verbose=verbose,
-            requirements=requirements, step_bounds=step_bounds,
+            big_m=opts.big_m, reachability=options.reachability, encoding=options.encoding,
+            eval_times=times, truncate=truncate, choice_cuts=options.choice_cuts is not False,
+            verbose=options.verbose, requirements=requirements, step_bounds=step_bounds,
         )
     except ValueError as exc:
         if isinstance(exc, InfeasibleSpecError):
@@ -140,32 +123,19 @@ def build_model(
 
 
 def plan_milp(
-    scenario: Scenario, *, objective: str | None = None, rho_min: float | None = None,
-    big_m: str | float | None = None, horizon: int | None = None,
-    time_limit: float | None = None, threads: int | None = None,
-    mip_rel_gap: float | None = None, mip_abs_gap: float | None = None,
-    input_weight: float | None = None,
-    warm_start: Plan | np.ndarray | str | None = None, encoding: str = "strong",
-    reachability: bool = True, choice_cuts: bool | None = None,
-    region_hull: bool = False, symmetry_breaking: bool = False,
-    cumulative_choices: bool = False, polish: bool = True,
-    diagnose: bool = True, lazy: bool | LazyOptions = True, tighten: bool = False,
-    waiting: bool = True, verbose: bool = False,
+    scenario: Scenario, options: MilpOptions | None = None, *,
+    warm_start: Plan | np.ndarray | str | None = None,
 ) -> Plan:
     """Plan open loop over the whole horizon with HiGHS (see the module docstring).
 
     Args:
-        scenario: the problem; its `PlannerOptions` are the defaults of the options below.
-        objective: ``"min-input"`` or ``"max-rho"``.
-        rho_min: required robustness (min-input), metres for region predicates.
-        big_m: ``"tight"`` or a constant (the paper's 1e3).
-        horizon: steps (default: the spec's horizon).
-        time_limit: seconds; on expiry the best plan so far is returned (status TIME_LIMIT,
-            with its gap).
-        threads: HiGHS threads.
-        mip_rel_gap, mip_abs_gap: stopping gaps (defaults 1e-4/1e-6 for min-input, 1e-6/1e-7
-            for max-rho so that the solver's rho matches the exact one to 1e-6).
-        input_weight: lambda of the max-rho objective.
+        scenario: the problem; its `PlannerOptions` give the objective (``"min-input"`` or
+            ``"max-rho"``), rho_min (metres for region predicates), big_m, horizon (steps),
+            time_limit (seconds; on expiry the best plan so far is returned, status
+            TIME_LIMIT, with its gap), threads, mip_rel_gap (None: 1e-4 for min-input, 1e-6
+            for max-rho) and the input weight lambda of max-rho; change them with
+            ``scenario.with_options(time_limit=10, ...)``.
+        options: how the MILP is built and solved (`MilpOptions`; default ``MilpOptions()``).
         warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution
             after `MilpModel.polish_solution` (the best plan with its discrete choices); or
             ``"gradient"``: plan first with the gradient planner (`planners.seeds`,
@@ -173,48 +143,19 @@ def plan_milp(
             ``"mpc"``: run the receding-horizon MPC closed loop over the horizon and start
             from its inputs (zero after it stops). The seed's seconds are in
             ``info["warm_start"]``, not in ``solve_time``.
-        encoding: ``"strong"`` or ``"standard"`` (stlpy-style baseline).
-        reachability: per-step reachable-state bounds for big-M.
-        choice_cuts: value cuts on root-level eventually windows (one LP per option at build
-            time). None: on, except for max-rho with a warm start, where the warm start and
-            the LP bound usually settle the problem at the root and the cuts' LPs and rows
-            only cost time.
-        region_hull: perspective rows for region options (min-input).
-        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates.
-        cumulative_choices: binary running sums over root-level eventually windows.
-        polish: fix the binaries and re-solve the LP after the MIP (exact 0/1 binaries).
-        diagnose: on infeasibility, re-solve max-rho to name the failing sub-specification.
-        lazy: lazy row generation for root conjuncts ``G[a,b] psi`` with a branching body
-            and at least `LazyOptions.min_instances` (60) instances (`planners.milp.lazy`;
-            strong encoding): the same optimum with far fewer binaries. True for the default
-            `LazyOptions`, or options; False encodes every instance.
-        tighten: min-input with a warm start that meets the spec: use its cost as a cutoff to
-            tighten the state bounds of every step (`planners.milp.tighten`), solve the full
-            model (no lazy rows) from it, and tighten again when the incumbent improves; the
-            rounds are in ``info["tighten"]``, their LPs count in ``solve_time``. Without
-            such a warm start it does nothing. Off by default: it pays off on long horizons
-            (Go-To-Goal T = 200 from the gradient planner's plan: 4.8 s in all, gradient
-            included, against 23.5 s cold) and from a nearly optimal warm start
-            (a re-plan), but from a poor one on mid sizes the full model's rounds can take
-            longer than the lazy rows (T = 80 from an MPC plan at 3.7x the optimal cost: 17 s
-            instead of 5 s).
-        waiting: where the waiting dominance applies (from rest, invariants and one
-            eventually of a state formula: `planners.milp.waiting`), require the goal at the
-            end of its window only (the same optimum; warm starts are delayed to match);
-            ``info["waiting"]`` says so. False encodes the window as given.
-        verbose: HiGHS console output.
 
     Returns:
         The `Plan` (``planner="milp"``); with lazy row generation ``info["lazy"]`` holds the
-        rounds and the activated instances, and ``model_size`` is the final round's model.
+        rounds and the activated instances, and ``model_size`` is the final round's model;
+        with tightening ``info["tighten"]`` holds its rounds (their LPs count in
+        ``solve_time``); with the waiting reduction ``info["waiting"]`` says so.
 
     Raises:
         InfeasibleSpecError: the specification cannot be met (with ``rho >= rho_min``).
         SolverError: HiGHS stopped without any feasible plan, or failed.
     """
-    sc = scenario.with_options(objective=objective, rho_min=rho_min, big_m=big_m,
-                               horizon=horizon, input_weight=input_weight,
-                               time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap)
+    options = _options(options)
+    sc = scenario
     opts = sc.options
     rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
     seed_info = None
@@ -223,9 +164,10 @@ def plan_milp(
     inputs0 = None
     if warm_start is not None:
         inputs0 = warm_start.inputs if isinstance(warm_start, Plan) else np.asarray(warm_start)
+    strong = options.encoding == "strong"
     spec_nnf = nnf(sc.formula)
     reduction = None
-    if waiting and encoding == "strong":
+    if options.waiting and strong:
         system = sc.system
         reduction = waiting_reduction(
             spec_nnf, objective=opts.objective, A=system.A, D=system.D, x0=sc.x0,
@@ -239,43 +181,42 @@ def plan_milp(
     solve_kwargs = dict(
         threads=opts.threads,
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
-        mip_abs_gap=mip_abs_gap if mip_abs_gap is not None else abs_default,
-        warm_start=inputs0, polish=polish, improve_warm_start=True,
+        mip_abs_gap=options.mip_abs_gap if options.mip_abs_gap is not None else abs_default,
+        warm_start=inputs0, polish=options.polish, improve_warm_start=True,
         options=MAX_RHO_HIGHS_OPTIONS if opts.objective == "max-rho" else None)
-    if choice_cuts is None:
-        # Max-rho from a warm start, cuts on -> off (gradient start, 1 thread): narrow-passage
-        # T = 21 0.10 -> 0.07 s, go-to-goal T = 40 0.72 -> 0.20 s, narrow-passage T = 50
-        # 0.14 -> 0.07 s, either-or T = 50 0.63 -> 0.28 s (its 92 LPs alone: 0.44 s). Cold,
-        # they pay (either-or T = 50: 15.0 -> 5.0 s), and min-input proofs need their bound
-        # (go-to-goal T = 200 with tightening: solve 50 -> 41 s).
-        choice_cuts = inputs0 is None or opts.objective != "max-rho"
-    encode_kwargs = dict(reachability=reachability, choice_cuts=choice_cuts,
-                         region_hull=region_hull, symmetry_breaking=symmetry_breaking,
-                         cumulative_choices=cumulative_choices,
-                         verbose=verbose)
-    if tighten and inputs0 is not None and opts.objective == "min-input" and encoding == "strong":
-        plan = _plan_tightened(sc, spec_nnf, inputs0, encode_kwargs, solve_kwargs,
-                               diagnose=diagnose)
+    if options.choice_cuts is None:
+        # from a warm start a max-rho plan is settled at the root: the cuts' LPs only cost
+        # time there; cold, and for min-input proofs, they pay (docs/choices.md)
+        options = dataclasses.replace(
+            options, choice_cuts=inputs0 is None or opts.objective != "max-rho")
+    if options.tighten and inputs0 is not None and opts.objective == "min-input" and strong:
+        plan = _plan_tightened(sc, spec_nnf, inputs0, options, solve_kwargs)
         if plan is not None:
             return _with_seed(plan, seed_info, reduction)
-    if lazy is not False and encoding == "strong":
-        lazy_options = lazy if isinstance(lazy, LazyOptions) else LazyOptions()
-        base, parts = split_lazy(spec_nnf, sc.horizon, min_instances=lazy_options.min_instances)
+    if options.lazy is not None and strong:
+        base, parts = split_lazy(spec_nnf, sc.horizon, min_instances=options.lazy.min_instances)
         if parts:
-            return _with_seed(_plan_lazy(sc, spec_nnf, base, parts, lazy_options, encode_kwargs,
-                                         solve_kwargs, diagnose=diagnose), seed_info,
-                              reduction)
+            return _with_seed(_plan_lazy(sc, spec_nnf, base, parts, options, solve_kwargs),
+                              seed_info, reduction)
     start = time.perf_counter()
     phase("building the MILP")
-    model = build_model(sc, encoding=encoding, formula_nnf=spec_nnf, **encode_kwargs)
+    model = build_model(sc, options, formula_nnf=spec_nnf)
     build_time = time.perf_counter() - start
     phase(f"MILP ({model.size.n_binary} binaries)")
     solution = model.solve(time_limit=opts.time_limit, **solve_kwargs)
     if solution.values is None:
-        _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
-                   threads=opts.threads, encoding=encoding, verbose=verbose)
+        _raise_for(solution, sc, options)
     return _with_seed(plan_from_solution(model, sc, solution, build_time=build_time), seed_info,
                       reduction)
+
+
+def _options(options: MilpOptions | None) -> MilpOptions:
+    if options is None:
+        return MilpOptions()
+    if not isinstance(options, MilpOptions):
+        raise TypeError(f"options must be a MilpOptions, got {type(options).__name__} (the "
+                        "scenario's options change with scenario.with_options(...))")
+    return options
 
 
 #: HiGHS options of max-rho solves. Every trajectory is a feasible point of a max-rho model
@@ -336,8 +277,8 @@ def read_coordinates(formula: Formula, C: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.any(np.asarray(C)[channels] != 0.0, axis=0))
 
 
-def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray, encode_kwargs: dict,
-                    solve_kwargs: dict, *, diagnose: bool) -> Plan | None:
+def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray,
+                    options: MilpOptions, solve_kwargs: dict) -> Plan | None:
     """`plan_milp` by objective-cutoff bound tightening from a warm start
     (`planners.milp.tighten.solve_tightened`) for the specification ``spec_nnf``; None when
     the warm start misses it."""
@@ -346,7 +287,7 @@ def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray, encode
     def build(bounds):
         step = None if bounds is None else (bounds.lower, bounds.upper)
         phase("building the MILP" + ("" if bounds is None else " (tightened bounds)"))
-        return build_model(sc, step_bounds=step, formula_nnf=spec_nnf, **encode_kwargs)
+        return build_model(sc, options, step_bounds=step, formula_nnf=spec_nnf)
 
     def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
         # solve_tightened starts from the polished warm start, then from HiGHS's incumbents:
@@ -363,28 +304,26 @@ def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray, encode
         return None
     solution = result.solution
     if solution.values is None:  # only if HiGHS failed: the warm start is a plan
-        _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
-                   threads=opts.threads, encoding="strong", verbose=encode_kwargs["verbose"],
-                   elapsed=result.solve_time)
+        _raise_for(solution, sc, options, elapsed=result.solve_time)
     plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
     info = dict(plan.info, tighten={"rounds": list(result.rounds)})
     return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
 
 
-def _plan_lazy(sc: Scenario, spec_nnf: Formula, base: Formula, parts,
-               lazy_options: LazyOptions, encode_kwargs: dict, solve_kwargs: dict, *,
-               diagnose: bool) -> Plan:
+def _plan_lazy(sc: Scenario, spec_nnf: Formula, base: Formula, parts, options: MilpOptions,
+               solve_kwargs: dict) -> Plan:
     """`plan_milp` by lazy row generation (`planners.milp.lazy.solve_lazy`) for the
-    specification ``spec_nnf`` (split into ``base`` and ``parts``); ``sc`` carries every
-    option, the keyword dicts are `build_model`'s and `MilpModel.solve`'s."""
+    specification ``spec_nnf`` (split into ``base`` and ``parts``); ``sc`` and ``options``
+    carry every option, ``solve_kwargs`` are `MilpModel.solve`'s."""
     opts = sc.options
+    lazy_options = options.lazy
 
     rounds = [0]
 
     def build(requirements):
         rounds[0] += 1
         phase(f"building the MILP (lazy round {rounds[0]})")
-        return build_model(sc, formula_nnf=base, requirements=requirements, **encode_kwargs)
+        return build_model(sc, options, formula_nnf=base, requirements=requirements)
 
     def solve(model: MilpModel, seconds_left: float | None) -> MilpSolution:
         phase(f"MILP, lazy round {rounds[0]} ({model.size.n_binary} binaries)")
@@ -405,23 +344,18 @@ def _plan_lazy(sc: Scenario, spec_nnf: Formula, base: Formula, parts,
         out_of_time = (result.rounds < lazy_options.max_rounds
                        and solution.status is not PlanStatus.INFEASIBLE)
         if out_of_time and solve_kwargs["warm_start"] is not None:
-            return _plan_from_warm_start(sc, spec_nnf, result, parts, encode_kwargs,
-                                         solve_kwargs)
+            return _plan_from_warm_start(sc, spec_nnf, result, parts, options, solve_kwargs)
         if solution.values is None:
-            _raise_for(solution, sc, diagnose=diagnose, time_limit=opts.time_limit,
-                       threads=opts.threads, encoding="strong",
-                       verbose=encode_kwargs["verbose"], elapsed=result.solve_time,
-                       rounds=result.rounds)
+            _raise_for(solution, sc, options, elapsed=result.solve_time, rounds=result.rounds)
         if result.rounds < lazy_options.max_rounds:
             raise SolverError(
                 f"scenario {sc.name!r}: the time limit ({opts.time_limit:g} s) ran out after "
                 f"{result.rounds} rounds of lazy row generation, before a plan met every "
                 "instance of the always-conjuncts; raise the time limit, give a warm start "
                 "(warm_start='mpc' or 'gradient', --warm-start on the command line) or pass "
-                "lazy=False")
-        return plan_milp(sc, lazy=False, diagnose=diagnose, polish=solve_kwargs["polish"],
-                         warm_start=solve_kwargs["warm_start"],
-                         mip_abs_gap=solve_kwargs["mip_abs_gap"], **encode_kwargs)
+                "MilpOptions(lazy=None)")
+        return plan_milp(sc, dataclasses.replace(options, lazy=None, tighten=False),
+                         warm_start=solve_kwargs["warm_start"])
     plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
     info = dict(plan.info, lazy=result.summary(parts))
     return dataclasses.replace(plan, solve_time=float(result.solve_time), info=info)
@@ -433,7 +367,7 @@ WARM_START_FALLBACK_SECONDS = 1.0
 
 
 def _plan_from_warm_start(sc: Scenario, spec_nnf: Formula, result, parts,
-                          encode_kwargs: dict, solve_kwargs: dict) -> Plan:
+                          options: MilpOptions, solve_kwargs: dict) -> Plan:
     """Lazy rounds ran out of time with a warm start given: the full model (every instance),
     started from the warm start, returns it -- or better -- as the time-limit incumbent.
 
@@ -445,7 +379,7 @@ def _plan_from_warm_start(sc: Scenario, spec_nnf: Formula, result, parts,
     `WARM_START_FALLBACK_SECONDS` plus the build.
     """
     start = time.perf_counter()
-    model = build_model(sc, formula_nnf=spec_nnf, **encode_kwargs)
+    model = build_model(sc, options, formula_nnf=spec_nnf)
     build_time = time.perf_counter() - start
     solution = model.solve(time_limit=WARM_START_FALLBACK_SECONDS, **solve_kwargs)
     if solution.values is None:
@@ -453,7 +387,7 @@ def _plan_from_warm_start(sc: Scenario, spec_nnf: Formula, result, parts,
             f"scenario {sc.name!r}: the time limit ({sc.options.time_limit:g} s) ran out after "
             f"{result.rounds} rounds of lazy row generation, before a plan met every instance "
             "of the always-conjuncts, and the warm start does not meet the specification; "
-            "raise the time limit or pass lazy=False")
+            "raise the time limit or pass MilpOptions(lazy=None)")
     plan = plan_from_solution(model, sc, solution, build_time=result.build_time + build_time)
     bound = result.solution.dual_bound  # HiGHS minimises: max-rho's bound is -(rho - ...)
     if bound is not None and model.info.objective == "max-rho":
@@ -544,20 +478,20 @@ def exact_robustness(formula, signal: np.ndarray, times, *, truncate: bool = Fal
     return float(min(values))
 
 
-def _raise_for(solution: MilpSolution, sc: Scenario, *, diagnose: bool, time_limit: float,
-               threads, encoding: str, verbose: bool, elapsed: float | None = None,
-               rounds: int = 1) -> None:
+def _raise_for(solution: MilpSolution, sc: Scenario, options: MilpOptions, *,
+               elapsed: float | None = None, rounds: int = 1) -> None:
     """Raise the error for a solve without a plan; ``elapsed`` and ``rounds``: the seconds
     and solves of lazy row generation (default: this one solve)."""
     status = solution.status
+    time_limit = sc.options.time_limit
     name = sc.name
     if status is PlanStatus.INFEASIBLE:
         opts = sc.options
-        if opts.objective == "min-input" and diagnose:
+        if opts.objective == "min-input" and options.diagnose:
             try:
-                best = plan_milp(sc, objective="max-rho", input_weight=0.0,
-                                 time_limit=time_limit, threads=threads, encoding=encoding,
-                                 diagnose=False, verbose=verbose)
+                best = plan_milp(sc.with_options(objective="max-rho", input_weight=0.0),
+                                 MilpOptions(encoding=options.encoding, diagnose=False,
+                                             verbose=options.verbose))
             except InfeasibleSpecError as exc:
                 raise InfeasibleSpecError(
                     f"scenario {name!r}: no trajectory within the dynamics and bounds satisfies "

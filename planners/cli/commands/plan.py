@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from planners.errors import InfeasibleSpecError
     from planners.errors import ScenarioError
     from planners.errors import SolverError
+    from planners.milp.options import MilpOptions
     from planners.milp.planner import plan_milp
     from planners.scenarios.scenario import load_scenario
 
@@ -88,8 +89,9 @@ def run(args: argparse.Namespace) -> int:
     failure = None
     with monitoring(prog) as monitor:
         try:
-            plan = plan_milp(scenario, encoding=args.encoding, verbose=args.verbose,
-                             warm_start=args.warm_start, tighten=args.tighten)
+            options = MilpOptions(encoding=args.encoding, verbose=args.verbose,
+                                  tighten=args.tighten)
+            plan = plan_milp(scenario, options, warm_start=args.warm_start)
         except (InfeasibleSpecError, SolverError, ScenarioError, ValueError) as exc:
             failure = exc
     interrupted = monitor.interrupted.is_set()

@@ -29,12 +29,10 @@ continuous column rho (max-rho problem: maximise rho). Requirements carry an *ac
 Choices are kept small before any binary exists: ``F (a | b)`` and ``a | F b`` become one choice
 over (operand, time); an option whose robustness the bounds put below the margin is dropped,
 and an instance that one option satisfies for every signal within the bounds needs no row at
-all (`SpecEncoder` ``prune``); an instance left with one option needs no binary. Optional,
-measured in ``benchmarks/bench_milp.py``: lexicographic symmetry breaking of disjunctions of
-predicates, convex-hull (perspective) rows for region options instead of big-M, and binary
-running sums over the options of root-level windows (branching that halves a window). Root-level
+all (`SpecEncoder` ``prune``); an instance left with one option needs no binary. Root-level
 eventually windows are recorded (`SpecEncoder.choices`) for the value cuts of
-`planners.milp.model`.
+`planners.milp.model`. (Symmetry breaking, convex-hull rows and running sums over windows were
+measured and removed: docs/choices.md.)
 
 Every construct is vectorised over all the times at which a node is needed.
 """
@@ -51,7 +49,6 @@ from planners.milp.encoding.base import Builder
 from planners.milp.encoding.base import SignalMap
 from planners.milp.encoding.base import Windows
 from planners.milp.encoding.base import window_bounds
-from planners.milp.encoding.bounds import interval_matvec
 from planners.milp.encoding.bounds import robustness_trace_from
 from stljax.language.formula import Always
 from stljax.language.formula import And
@@ -76,7 +73,6 @@ class EncodingStats:
     redundant_rows: int = 0
     fixed_binaries: int = 0
     largest_m: float = 0.0
-    symmetry_rows: int = 0
     pruned_choices: int = 0
     unsatisfiable: list[Formula] = field(default_factory=list)
 
@@ -110,29 +106,15 @@ class SpecEncoder:
         rho_lower, rho_upper: bounds of that column (used for tight big-M).
         big_m: ``"tight"`` for per-row M from the bounds, or a constant (the paper's 1e3).
         truncate: cut windows at the horizon instead of raising when they reach past it.
-        region_hull: encode "option -> signal in region" of eventually windows and
-            disjunctions with the perspective (convex-hull) rows of `_region_hull` instead of
-            big-M (min-input problem only).
-        symmetry_breaking: lexicographic symmetry breaking of disjunctions of predicates
-            (`_first_true_rows`).
         prune: drop choice instances that the bounds already satisfy (an option's robustness
             lower bound clears the margin) and options they rule out (upper bound below it),
             before creating any binary.
-        cumulative: give root-level choices over time windows (an eventually, or a
-            disjunction of eventualities) binary running sums ``g_j = z_0 + ... + z_j`` over
-            their options in order (operand, then time; `_cumulative_binaries`): the same
-            feasible set, but branch and bound can split a window in two ("the witness comes
-            before t or not") instead of ruling out one time at a time. Off by default: it
-            shrinks large trees (narrow-passage T = 50 cold, max-rho: 1 021 -> 113 nodes, 4.4 ->
-            2.0 s) but its rows slow the root, which is all a warm-started solve does
-            (either-or T = 50 from a gradient plan: 0.54 -> 1.25 s).
     """
 
     def __init__(
         self, builder: Builder, signal: SignalMap, *, margin: float = 0.0,
         rho_col: int | None = None, rho_lower: float = -np.inf, rho_upper: float = np.inf,
-        big_m: str | float = "tight", truncate: bool = False, region_hull: bool = False,
-        symmetry_breaking: bool = False, prune: bool = True, cumulative: bool = False,
+        big_m: str | float = "tight", truncate: bool = False, prune: bool = True,
     ) -> None:
         self.b = builder
         self.signal = signal
@@ -144,10 +126,7 @@ class SpecEncoder:
             raise ValueError(f"big_m must be 'tight' or a positive number, got {big_m!r}")
         self.big_m = big_m
         self.truncate = truncate
-        self.region_hull = region_hull
-        self.symmetry_breaking = symmetry_breaking
         self.prune = prune
-        self.cumulative = cumulative
         self._intervals: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.T = signal.horizon
         self.stats = EncodingStats()
@@ -324,39 +303,7 @@ class SpecEncoder:
             else:
                 options.append((op, times, everyone))
         temporal = any(isinstance(op, Eventually) for op in node.operands)
-        zs = self._choice(node, options, acts, kind="or", top=top and temporal,
-                          temporal=temporal)
-        if (self.symmetry_breaking and zs is not None and not temporal
-                and all(isinstance(op, Predicate) for op in node.operands)):
-            self._first_true_rows(node.operands, times, zs)
-
-    def _first_true_rows(self, preds, times: np.ndarray, zs: list[np.ndarray]) -> None:
-        """Lexicographic symmetry breaking for a disjunction of predicates: the chosen operand
-        is the first one that holds (with the margin). Rows ``z_i -> a_j·y - b_j - c <= 0`` for
-        every ``j < i``: any plan keeps a labelling (its first satisfied operand), so no plan is
-        cut off, but branch and bound no longer explores equivalent labellings of the same
-        trajectory (e.g. both faces at an obstacle's corner)."""
-        has_rho = self.rho_col is not None
-        for i in range(1, len(preds)):
-            for j in range(i):
-                pred = preds[j]
-                lo, hi = self.signal.value_range(pred, times)
-                big = hi - self.margin - (self.rho_lower if has_rho else 0.0)
-                keep = np.flatnonzero(np.isfinite(big) & (big > 0.0) & (zs[i] >= 0))
-                if keep.size == 0:
-                    continue
-                t, M, z = times[keep], big[keep], zs[i][keep]
-                k = keep.size
-                inst, cols, vals = self.signal.entries(pred, t)
-                rows_i, cols_i, vals_i = [inst, np.arange(k)], [cols, z], [vals, M]
-                if has_rho:
-                    rows_i.append(np.arange(k))
-                    cols_i.append(np.full(k, self.rho_col))
-                    vals_i.append(np.full(k, -1.0))
-                self.b.add_rows(np.concatenate(rows_i), np.concatenate(cols_i),
-                                np.concatenate(vals_i), np.full(k, -np.inf),
-                                pred.bound + self.margin + M)
-                self.stats.symmetry_rows += k
+        self._choice(node, options, acts, kind="or", top=top and temporal)
 
     def _eventually(self, node: Eventually, times: np.ndarray, acts: Acts, top: bool) -> None:
         first, last = self._window(node, times)
@@ -370,22 +317,15 @@ class SpecEncoder:
         ops = child.operands if isinstance(child, Or) else (child,)
         return [(op, w.times, w.instance) for op in ops]
 
-    def _choice(self, node: Formula, options, acts: Acts, *, kind: str, top: bool,
-                temporal: bool = True) -> list[np.ndarray] | None:
+    def _choice(self, node: Formula, options, acts: Acts, *, kind: str, top: bool) -> None:
         """Exactly one option holds when active: one binary per option, ``sum z = act``.
 
         Args:
             options: ``(formula, times, instance)`` triples; each flat element is one option
                 (``formula`` at ``times[j]``) of instance ``instance[j]``.
             top: record the choice for root-level cuts (`SpecEncoder.choices`).
-            temporal: the options lie along time windows (``cumulative`` applies).
-
-        Returns:
-            the binaries of each option (aligned with its times), or None when no binary was
-            needed.
         """
         k = acts.size
-        per_option = [np.full(o[1].shape[0], -1, np.int64) for o in options]
         keep = [np.ones(o[1].shape[0], bool) for o in options]
         satisfied = np.zeros(k, bool)
         if self.prune:  # options the bounds decide: always true, or never true
@@ -422,54 +362,18 @@ class SpecEncoder:
                 continue
             z = z_all[offset:offset + int(many.sum())]
             offset += z.shape[0]
-            per_option[j][many] = z
             owners.append(owner[many])
             cols.append(z)
-            if not (self.region_hull and self._region_hull(formula, times[many], z)):
-                self._req(formula, times[many], Acts.columns(z))
+            self._req(formula, times[many], Acts.columns(z))
         if not n_bin:
-            return None
+            return
         owners_flat = np.concatenate(owners)
         cols_flat = np.concatenate(cols)
         order = np.argsort(owners_flat, kind="stable")
         rows_of = np.flatnonzero(multi)
         self._choice_rows(counts[rows_of], cols_flat[order], acts.take(rows_of))
-        if self.cumulative and temporal and top:  # by instance, then option, then time
-            self._cumulative_binaries(owners_flat[order], cols_flat[order],
-                                      kind=f"{kind}-cumulative")
         if top:
             self.choices.append(Choice(node=node, cols=cols_flat, instance=owners_flat))
-        return per_option
-
-    def _cumulative_binaries(self, owner: np.ndarray, z: np.ndarray, kind: str) -> None:
-        """Binary running sums of a choice's binaries ``z`` (grouped by ``owner``, in order).
-
-        ``g_j = z_first + ... + z_j`` for every element but the last of its instance (whose
-        sum is the activation, already a row). Exact, since at most one ``z`` of an instance
-        is 1; each ``g_j`` is a branching variable that splits the instance's options in two
-        ("a goal before this one, or not"). The sums are written out in full rather than as a
-        chain ``g_j = g_{j-1} + z_j``: same LP, but HiGHS's presolve and cuts do much better
-        with them (narrow-passage T = 50, max-rho: 1 920 nodes chained, 113 written out,
-        1 021 without the sums); they are only made for root-level choices (one or a few
-        instances), so their ``n^2 / 2`` nonzeros stay small.
-        """
-        n = z.shape[0]
-        change = owner[1:] != owner[:-1]
-        inner = np.flatnonzero(~np.r_[change, True])  # all but the last of each instance
-        if inner.size == 0:
-            return
-        g = self.b.binaries(inner.size, kind=kind)
-        self.stats.add_binaries(kind, inner.size)
-        first = np.r_[True, change]
-        start = np.maximum.accumulate(np.where(first, np.arange(n), 0))[inner]
-        lengths = inner - start + 1
-        row = np.repeat(np.arange(inner.size), lengths)
-        elem = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
-        members = np.repeat(start, lengths) + elem
-        self.b.add_rows(np.concatenate([row, np.arange(inner.size)]),
-                        np.concatenate([z[members], g]),
-                        np.concatenate([np.ones(row.size), -np.ones(inner.size)]),
-                        np.zeros(inner.size), np.zeros(inner.size))
 
     def _interval(self, formula: Formula) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds ``(T+1,)`` of the formula's robustness over the bounds."""
@@ -482,73 +386,6 @@ class SpecEncoder:
                                        self.T, truncate=self.truncate)
             self._intervals[key] = (lo, hi)
         return self._intervals[key]
-
-    def _region_hull(self, formula: Formula, times: np.ndarray, z: np.ndarray) -> bool:
-        """Perspective (convex-hull) rows for "z_j -> y_{t_j} in region" (an And of predicates).
-
-        With ``y = v + r``: ``a_f · v >= (b_f + c) z`` for every face, ``v in z [lo, hi]`` and
-        ``y - v in (1 - z) [lo, hi]``, where ``[lo, hi]`` bounds the signal at that time. This
-        is the convex hull of {z = 1, y in region} and {z = 0, y in box}. Returns False (use
-        big-M instead) when it does not apply: not a region, a robustness column, unbounded
-        signals, or predicates reading inputs.
-        """
-        preds = formula.operands if isinstance(formula, And) else (formula,)
-        if (self.rho_col is not None or len(preds) < 2
-                or not all(isinstance(p, Predicate) for p in preds)):
-            return False
-        channels = sorted({c for p in preds for c in p.channels})
-        sig = self.signal
-        if np.any(sig.D[channels] != 0.0):
-            return False
-        Cs = sig.C[channels]  # (q, n)
-        lo, hi = [], []
-        for t in times:
-            l, h = interval_matvec(Cs, sig.state_lower[t], sig.state_upper[t])
-            lo.append(l)
-            hi.append(h)
-        lo, hi = np.array(lo), np.array(hi)  # (k, q)
-        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
-            return False
-        k, q = times.shape[0], len(channels)
-        v = self.b.add_cols(k * q, -np.inf, np.inf, kind="hull").reshape(k, q)
-        pos = {c: i for i, c in enumerate(channels)}
-        rows, cols, vals, lower, upper = [], [], [], [], []
-        n_rows = 0
-        for p in preds:  # a · v - (b + c) z >= 0
-            idx = [pos[c] for c in p.channels]
-            for j, a in zip(idx, p.coefficients, strict=True):
-                rows.append(n_rows + np.arange(k))
-                cols.append(v[:, j])
-                vals.append(np.full(k, a))
-            rows.append(n_rows + np.arange(k))
-            cols.append(z)
-            vals.append(np.full(k, -(p.bound + self.margin)))
-            lower.append(np.zeros(k))
-            upper.append(np.full(k, np.inf))
-            n_rows += k
-        nz = [np.flatnonzero(Cs[i]) for i in range(q)]
-        for i in range(q):
-            xs = sig.state_cols[times][:, nz[i]]  # (k, nnz)
-            for sign, bound in ((1.0, lo[:, i]), (-1.0, -hi[:, i])):
-                # sign * (C_i x - v_i) - sign*bound_i (1 - z) >= 0 and v within z [lo, hi]
-                r = n_rows + np.arange(k)
-                rows += [np.repeat(r, nz[i].size), r, r]
-                cols += [xs.ravel(), v[:, i], z]
-                vals += [np.tile(sign * Cs[i, nz[i]], k), np.full(k, -sign), bound]
-                lower.append(bound)
-                upper.append(np.full(k, np.inf))
-                n_rows += k
-                r = n_rows + np.arange(k)
-                rows += [r, r]
-                cols += [v[:, i], z]
-                vals += [np.full(k, sign), -bound]
-                lower.append(np.zeros(k))
-                upper.append(np.full(k, np.inf))
-                n_rows += k
-        self.b.add_rows(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
-                        np.concatenate(lower), np.concatenate(upper))
-        self.stats.predicate_rows += k * len(preds)
-        return True
 
     def _suffix_sums(self, w: Windows, z: np.ndarray, base: np.ndarray | None,
                      kind: str) -> np.ndarray:
