@@ -416,7 +416,7 @@ def test_warm_start_with_threads_in_a_fresh_process():
         "from planners.milp.planner import plan_milp\n"
         "from planners.scenarios.scenario import load_scenario\n"
         "sc = load_scenario('reach-avoid')\n"
-        "again = plan_milp(sc, threads=1, warm_start=np.zeros((10, 2)))\n"
+        "again = plan_milp(sc.with_options(threads=1), warm_start=np.zeros((10, 2)))\n"
         "print(again.status.name, again.info['warm_start_used'])\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
