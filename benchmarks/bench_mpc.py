@@ -24,12 +24,13 @@ import numpy as np
 import pytest
 
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.scenarios.scenario import load_scenario
 
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 SCENARIOS = ("go-to-goal", "multi-waypoint")
 
-# label -> run_mpc keyword arguments
+# label -> MpcOptions fields
 # warm: HiGHS's basis kept between steps and the shifted plan given to MIP solves (the
 # default); warm-basis: the basis only; cold: the solver's state cleared before every step.
 VARIANTS = {
@@ -78,9 +79,8 @@ def _cases():
 def test_closed_loop(benchmark, name, variant):
     benchmark.group = f"mpc {name}"
     scenario = load_scenario(name)
-    result = benchmark.pedantic(run_mpc, args=(scenario,),
-                                kwargs={**VARIANTS[variant], "threads": 1},
-                                rounds=1, iterations=1)
+    options = MpcOptions(**VARIANTS[variant], threads=1)
+    result = benchmark.pedantic(run_mpc, args=(scenario, options), rounds=1, iterations=1)
     info = figures(result)
     benchmark.extra_info.update(info)
     assert result.success, result.summary()
@@ -108,7 +108,8 @@ def main(argv: list[str]) -> int:
     for name in names:
         scenario = load_scenario(name)
         for label, kwargs in VARIANTS.items():
-            runs = [figures(run_mpc(scenario, threads=threads, **kwargs)) for _ in range(repeat)]
+            options = MpcOptions(threads=threads, **kwargs)
+            runs = [figures(run_mpc(scenario, options)) for _ in range(repeat)]
             info = min(runs, key=lambda r: r["solve_total_s"])
             print(" | ".join([name, label, *(str(info[c]) for c in columns)]), flush=True)
     return 0

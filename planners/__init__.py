@@ -21,6 +21,7 @@ from planners.models.unicycle import linearization_rates
 from planners.models.unicycle import unicycle_step
 from planners.models.unicycle import unicycle_to_double_integrator
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.mpc.result import MpcResult
 from planners.mpc.result import MpcStatus
 from planners.mpc.result import StepFailure
@@ -49,6 +50,7 @@ __all__ = [
     "LinearVsNonlinearResult",
     "MilpOptions",
     "ModelError",
+    "MpcOptions",
     "MpcResult",
     "MpcSpecError",
     "MpcStatus",

@@ -12,6 +12,7 @@ from planners.gradient.planner import GradientOptions
 from planners.gradient.planner import plan_gradient
 from planners.milp.planner import register_seed
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.plan import Plan
 from planners.scenarios.scenario import Scenario
 
@@ -32,7 +33,7 @@ def mpc_seed(sc: Scenario) -> tuple[np.ndarray, dict]:
     """The receding-horizon MPC's closed-loop inputs over the horizon (`run_mpc`, linear plant,
     run for the horizon's length at most; zero inputs after it stops), and its robustness on
     the executed trajectory (truncated semantics)."""
-    run = run_mpc(sc, max_time=sc.horizon * sc.dt, threads=sc.options.threads)
+    run = run_mpc(sc, MpcOptions(max_time=sc.horizon * sc.dt, threads=sc.options.threads))
     n_u = sc.system.input_steps(sc.horizon)
     inputs = np.zeros((n_u, sc.system.n_inputs))
     k = min(run.inputs.shape[0], n_u)

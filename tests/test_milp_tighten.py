@@ -306,7 +306,7 @@ def test_the_mpc_seed_is_its_closed_loop_inputs():
 
 
 def test_an_mpc_run_shorter_than_the_horizon_is_padded_with_zeros(scenario, monkeypatch):
-    import planners.mpc.loop
+    import planners.seeds
     from planners.milp.planner import _seed
 
     class ShortRun:
@@ -314,7 +314,7 @@ def test_an_mpc_run_shorter_than_the_horizon_is_padded_with_zeros(scenario, monk
         spec_rho = 0.3
         status = PlanStatus.OPTIMAL  # any member with a name
 
-    monkeypatch.setattr(planners.mpc.loop, "run_mpc", lambda sc, **kwargs: ShortRun())
+    monkeypatch.setattr(planners.seeds, "run_mpc", lambda sc, options: ShortRun())
     inputs, seed = _seed(scenario, "mpc")
     assert inputs.shape == (scenario.horizon, 2)
     np.testing.assert_array_equal(inputs[:7], 0.1)

@@ -11,6 +11,7 @@ import pytest
 from helpers import double_integrator_toml
 
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.mpc.result import MpcStatus
 from planners.scenarios.scenario import Scenario
 from planners.scenarios.scenario import load_scenario
@@ -72,13 +73,13 @@ def check_closed_loop(scenario: Scenario, result, *, obstacle_margin: float) -> 
 @pytest.fixture(scope="module")
 def go_to_goal():
     scenario = load_scenario("go-to-goal")
-    return scenario, run_mpc(scenario, threads=1)
+    return scenario, run_mpc(scenario, MpcOptions(threads=1))
 
 
 @pytest.fixture(scope="module")
 def multi_waypoint():
     scenario = load_scenario("multi-waypoint")
-    return scenario, run_mpc(scenario, threads=1)
+    return scenario, run_mpc(scenario, MpcOptions(threads=1))
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +87,8 @@ def corner_runs():
     scenario = Scenario.from_toml(CORNER, source="corner")
     # Tight gaps: both runs must return the optimum itself, not a plan within 1e-4 of it.
     options = {"threads": 1, "max_time": 15.0, "mip_rel_gap": 1e-9}
-    lazy = run_mpc(scenario, obstacles="lazy", **options)
-    full = run_mpc(scenario, obstacles="full", **options)
+    lazy = run_mpc(scenario, MpcOptions(obstacles="lazy", **options))
+    full = run_mpc(scenario, MpcOptions(obstacles="full", **options))
     return scenario, lazy, full
 
 
@@ -152,7 +153,7 @@ def test_lazy_activation_is_exact(corner_runs):
 
 def test_unicycle_plant_executes_the_nonlinear_path():
     scenario = load_scenario("go-to-goal")
-    result = run_mpc(scenario, plant="unicycle", threads=1)
+    result = run_mpc(scenario, MpcOptions(plant="unicycle", threads=1))
     assert result.status is MpcStatus.SUCCESS, result.summary()
     assert result.poses is not None and result.poses.shape == (result.n_steps + 1, 3)
     np.testing.assert_allclose(result.signal[:, :2], result.poses[:, :2])
@@ -169,7 +170,7 @@ def test_unicycle_plant_executes_the_nonlinear_path():
 
 def test_impossible_window_fails_clearly_without_crashing():
     scenario = Scenario.from_toml(IMPOSSIBLE, source="impossible")
-    result = run_mpc(scenario, threads=1)
+    result = run_mpc(scenario, MpcOptions(threads=1))
     assert result.status is MpcStatus.FAILED and not result.success
     first = result.failures[0]
     assert first.step == 0 and first.kind == "infeasible" and first.name == "goal"
@@ -187,7 +188,7 @@ def test_impossible_window_fails_clearly_without_crashing():
 
 def test_unavoidable_obstacle_names_the_invariant():
     scenario = Scenario.from_toml(TOO_FAST, source="too-fast")
-    result = run_mpc(scenario, threads=1, max_time=0.5)
+    result = run_mpc(scenario, MpcOptions(threads=1, max_time=0.5))
     assert result.status is MpcStatus.FAILED
     first = result.failures[0]
     assert first.step == 0 and first.kind == "infeasible" and first.name == "wall"
@@ -201,7 +202,7 @@ def test_strategy_none_misses_the_far_window():
     """Why a strategy is needed: the paper's loop as printed waits until the window is in the
     horizon, and from rest the goal is then out of reach."""
     scenario = load_scenario("go-to-goal")
-    result = run_mpc(scenario, strategy="none", threads=1)
+    result = run_mpc(scenario, MpcOptions(strategy="none", threads=1))
     assert result.status is MpcStatus.FAILED
     kinds = {f.kind for f in result.failures}
     assert "deadline" in kinds
@@ -210,7 +211,7 @@ def test_strategy_none_misses_the_far_window():
 
 def test_cold_steps_give_the_warm_steps_plans(go_to_goal):
     scenario, warm = go_to_goal
-    cold = run_mpc(scenario, threads=1, warm_start=False)
+    cold = run_mpc(scenario, MpcOptions(threads=1, warm_start=False))
     assert cold.success and cold.n_steps == warm.n_steps
     np.testing.assert_allclose(cold.times.objective, warm.times.objective, rtol=1e-4,
                                atol=1e-5)

@@ -8,6 +8,7 @@ from helpers import double_integrator_toml
 
 from planners.cli.main import main
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.plots.mpc import plot_mpc
 from planners.scenarios.scenario import Scenario
 
@@ -59,7 +60,7 @@ def test_bad_usage_exits_2(capsys):
 
 def test_plot_mpc_draws_plane_robustness_and_times():
     scenario = Scenario.from_toml(IMPOSSIBLE, source="impossible")
-    result = run_mpc(scenario, threads=1, max_time=2.0)
+    result = run_mpc(scenario, MpcOptions(threads=1, max_time=2.0))
     figure = plot_mpc(scenario, result)
     plane, rho_ax, time_ax = figure.axes
     assert plane.get_xlabel() == "x [m]" and rho_ax.get_ylabel() == "exact robustness [m]"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from helpers import double_integrator_toml
@@ -11,6 +13,7 @@ from hypothesis import strategies as st
 
 import planners.milp.model
 from planners.errors import ScenarioError
+from planners.models.dynamics import LinearSystem
 from planners.models.dynamics import double_integrator_2d
 from planners.mpc.check import TraceChecker
 from planners.mpc.guide import VisibilityGuide
@@ -20,6 +23,7 @@ from planners.mpc.lazy import LazySet
 from planners.mpc.loop import run_mpc
 from planners.mpc.model import ReachableBounds
 from planners.mpc.model import build_window_model
+from planners.mpc.options import MpcOptions
 from planners.mpc.presolve import FacePresolve
 from planners.mpc.spec import MpcSpecError
 from planners.mpc.spec import split_spec
@@ -237,7 +241,7 @@ def test_model_is_built_once_per_run(monkeypatch):
 
     monkeypatch.setattr(planners.milp.model.MilpModel, "__init__", counting)
     scenario = load_scenario("go-to-goal")
-    result = run_mpc(scenario, threads=1, max_time=15.0)
+    result = run_mpc(scenario, MpcOptions(threads=1, max_time=15.0))
     assert result.success and result.n_steps == 150
     assert built == [1]
 
@@ -249,24 +253,22 @@ def test_nested_goal_body_stay_in_the_region():
         regions={"goal": '{ lower = [0.05, -0.3], upper = [0.65, 0.3], role = "goal" }'},
         rho_min=0.1)
     scenario = Scenario.from_toml(text, source="stay")
-    result = run_mpc(scenario, threads=1, max_time=4.0)
+    result = run_mpc(scenario, MpcOptions(threads=1, max_time=4.0))
     assert result.success, result.summary()
     goal = result.goals[0]
     assert 20 <= goal.met_step <= 30 and result.n_steps == goal.met_step + 5
     assert float(robustness(scenario.formula, result.signal, 0, truncate=True)) >= 0.1 - 1e-6
 
 
-@pytest.mark.parametrize("options, match", [
-    ({"horizon": 0}, "horizon must be"),
-    ({"history": -1}, "history must be"),
-    ({"rho_min": -0.1}, "rho_min must be"),
-    ({"max_time": 0}, "max_time must be"),
-    ({"obstacles": "some"}, "obstacles must be one of"),
-    ({"plant": "car"}, "plant must be one of"),
-    ({"strategy": "plan"}, "strategy must be one of"),
-    ({"time_limit": 0}, "time_limit must be"),
-    ({"max_lazy_iterations": 0}, "max_lazy_iterations must be"),
-])
-def test_bad_options_are_clear_errors(options, match):
-    with pytest.raises(ScenarioError, match=match):
-        run_mpc(load_scenario("go-to-goal"), **options)
+def test_options_that_do_not_suit_the_scenario_are_clear_errors():
+    # each field is checked by MpcOptions (tests/test_mpc_options.py); run_mpc checks the pair
+    line = Scenario(name="line", system=LinearSystem([[1.0]], [[1.0]], [[1.0]], [[0.0]], 1.0),
+                    x0=[0.0], state_lower=[-5.0], state_upper=[5.0], input_lower=[-1.0],
+                    input_upper=[1.0], regions={}, spec="ev_[0,3](x >= 2)", signals=("x",))
+    with pytest.raises(ScenarioError, match="the unicycle plant needs the 2D double integrator"):
+        run_mpc(line, MpcOptions(plant="unicycle"))
+    unbounded = dataclasses.replace(line, state_lower=np.array([-np.inf]))
+    with pytest.raises(ScenarioError, match="the MPC needs finite state bounds"):
+        run_mpc(unbounded)
+    with pytest.raises(TypeError, match="options must be an MpcOptions, got dict"):
+        run_mpc(load_scenario("go-to-goal"), {"horizon": 10})

@@ -21,6 +21,7 @@ from planners import progress
 from planners.cli.main import main as planners_main
 from planners.milp.planner import build_model
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.plan import PlanStatus
 from planners.plots.compare import plot_comparison
 from planners.plots.mpc import plot_mpc
@@ -104,8 +105,8 @@ def test_terminal_status_line_is_redrawn_on_one_row(monkeypatch):
 def test_run_progress_ends_at_the_step_where_the_run_stopped():
     scenario = load_scenario("go-to-goal")
     calls = []
-    result = run_mpc(scenario, threads=1, progress=lambda step, total: calls.append((step,
-                                                                                    total)))
+    result = run_mpc(scenario, MpcOptions(threads=1),
+                     progress=lambda step, total: calls.append((step, total)))
     total = calls[0][1]
     assert result.n_steps < total  # the goal is met long before max_time
     assert calls[-1] == (result.n_steps, total)
@@ -280,7 +281,7 @@ def test_legend_lists_the_shaded_margin_regions():
 
 def test_goal_label_is_not_under_the_goal_marker_and_every_label_is_inside_the_axes():
     scenario = load_scenario("go-to-goal")
-    result = run_mpc(scenario, threads=1)
+    result = run_mpc(scenario, MpcOptions(threads=1))
     plane = plot_mpc(scenario, result).axes[0]
     renderer = plane.figure.canvas.get_renderer()
     star = next(line for line in plane.lines if line.get_label() == "goal met")

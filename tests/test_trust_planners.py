@@ -20,6 +20,7 @@ from planners.compare import compare_planners
 from planners.compare import comparison_summary
 from planners.gradient.planner import GradientOptions
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.mpc.result import MpcStatus
 from planners.plan import RHO_TOLERANCE
 from planners.plan import PlanStatus
@@ -61,7 +62,7 @@ def test_run_multi_waypoint_unicycle_below_rho_min_is_not_a_success(capsys):
 
 def test_mpc_applies_every_input_inside_the_input_box():
     scenario = load_scenario("reach-avoid")
-    result = run_mpc(scenario, threads=1)
+    result = run_mpc(scenario, MpcOptions(threads=1))
     assert result.status is MpcStatus.SUCCESS, result.summary()
     assert result.inputs.shape[0] == result.n_steps > 0
     assert (result.inputs >= scenario.input_lower).all(), result.inputs.min(axis=0)

@@ -59,7 +59,6 @@ A goal whose window passes unmet stops the run (``"deadline"``).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
 
@@ -68,13 +67,12 @@ import numpy as np
 from planners.errors import ScenarioError
 from planners.milp.diagnosis import check_regions
 from planners.mpc.check import TraceChecker
-from planners.mpc.lazy import OBSTACLE_MODES
 from planners.mpc.lazy import Instances
 from planners.mpc.lazy import StepRequest
 from planners.mpc.lazy import StepSolver
 from planners.mpc.model import ReachableBounds
 from planners.mpc.model import build_window_model
-from planners.mpc.plant import PLANTS
+from planners.mpc.options import MpcOptions
 from planners.mpc.plant import make_plant
 from planners.mpc.recheck import MET_TOLERANCE
 from planners.mpc.recheck import build_result
@@ -83,7 +81,6 @@ from planners.mpc.result import MpcStatus
 from planners.mpc.result import StepFailure
 from planners.mpc.spec import MpcSpec
 from planners.mpc.spec import split_spec
-from planners.mpc.strategy import STRATEGIES
 from planners.mpc.strategy import make_strategy
 from planners.progress import stop_requested
 from planners.scenarios.scenario import Scenario
@@ -104,47 +101,21 @@ SOLVER_OPTIONS = {
 
 
 def run_mpc(
-    scenario: Scenario, *, horizon: int = 20, history: int = 20, rho_min: float | None = None,
-    max_time: float = 100.0, obstacles: str = "lazy", warm_start: bool = True,
-    mip_start: bool = True,
-    plant: str = "linear", strategy: str = "goal", terminal_weight: float = 10.0,
-    damping_weight: float = 10.0, big_m: str | float = "tight", time_limit: float = 5.0,
-    mip_rel_gap: float | None = None, threads: int | None = None,
-    max_lazy_iterations: int = 25, heading0: float | None = None,
-    progress: Callable[[int, int], None] | None = None, verbose: bool = False,
+    scenario: Scenario, options: MpcOptions | None = None, *,
+    progress: Callable[[int, int], None] | None = None,
 ) -> MpcResult:
     """Run the receding-horizon MPC on ``scenario`` closed loop (see the module docstring).
 
     Args:
         scenario: system, initial state, bounds, regions and specification (seconds in the
-            spec are converted with the scenario's dt).
-        horizon: H, predicted steps (the paper's 20).
-        history: h, known past steps kept in the window (the paper's 20).
-        rho_min: required robustness (margin of every predicate), metres for regions;
-            None: the scenario's ``rho_min`` (0.2 in the paper's scenarios).
-        max_time: T_max in seconds (the paper's 100 s).
-        obstacles: ``"lazy"`` (the paper's activation of obstacle rows) or ``"full"``.
-        warm_start: keep HiGHS's state (the LP basis) from step to step; False clears it
-            before every step (a cold start).
-        mip_start: with ``warm_start``, also give MIP solves the previous plan shifted by one
-            step as a starting solution (`MilpModel.solve` completes its binaries). LP steps
-            never get it: HiGHS's kept basis is the better start for them.
-        plant: ``"linear"`` (the prediction model) or ``"unicycle"`` (eq. 1 driven through
-            eq. 4; the executed path is the nonlinear one).
-        strategy: ``"goal"`` (terminal cost toward the active goal) or ``"none"``
-            (`planners.mpc.strategy`).
-        terminal_weight, damping_weight: weights of the strategy's soft terminal terms.
-        big_m: ``"tight"`` (per row, from the state box) or a constant (the paper's 1e3).
-        time_limit: seconds per solve; at the limit the best plan found is used.
-        mip_rel_gap: relative MIP gap per solve (None: HiGHS's 1e-4).
-        threads: HiGHS threads (None: HiGHS's default).
-        max_lazy_iterations: lazy solves per step at most.
-        heading0: the unicycle's initial heading (radians); None: see `planners.mpc.plant`.
+            spec are converted with the scenario's dt); of its `PlannerOptions` only
+            ``rho_min`` is used (when ``options.rho_min`` is None).
+        options: `MpcOptions` (default ``MpcOptions()``: the paper's H = h = 20, T_max =
+            100 s, lazy obstacle rows, warm starts, the goal strategy).
         progress: called as ``progress(step, max_steps)`` before every step, and once at the
             end with the number of steps executed. Inside a command's
             `planners.progress.monitoring`, Ctrl-C stops the run before the next step (status
             INTERRUPTED, the steps done so far).
-        verbose: HiGHS console output.
 
     Returns:
         The `MpcResult`: executed states and inputs, per-step solver and Python times, lazy
@@ -152,22 +123,22 @@ def run_mpc(
         status and failures.
 
     Raises:
-        ScenarioError: an option is invalid.
+        ScenarioError: the scenario does not suit the MPC (the unicycle plant needs the 2D
+            double integrator; every state bound must be finite).
         planners.mpc.spec.MpcSpecError: the specification has a conjunct the MPC cannot
             impose (see `planners.mpc.spec`).
         InfeasibleSpecError: ``rho_min`` empties a region the specification needs (found
             before any step).
     """
-    opts = _check_options(scenario, horizon=horizon, history=history, rho_min=rho_min,
-                          max_time=max_time, obstacles=obstacles, plant=plant,
-                          strategy=strategy, time_limit=time_limit,
-                          max_lazy_iterations=max_lazy_iterations)
+    o = _check_options(scenario, options)
+    horizon, history, obstacles, plant, strategy = (o.horizon, o.history, o.obstacles,
+                                                    o.plant, o.strategy)
+    rho = float(scenario.options.rho_min if o.rho_min is None else o.rho_min)
+    max_steps = int(round(o.max_time / scenario.dt))
     setup_start = time.perf_counter()
-    rho = opts["rho_min"]
     system = scenario.system
     H, h = int(horizon), int(history)
     L = h + H + 1
-    max_steps = opts["max_steps"]
     spec = split_spec(scenario.formula, signals=scenario.signals, max_steps=max_steps,
                       horizon=H)
     check_regions(nnf(scenario.formula), rho, signals=scenario.signals)
@@ -177,9 +148,9 @@ def run_mpc(
     model = build_window_model(
         system, spec, history=h, horizon=H, state_lower=scenario.state_lower,
         state_upper=scenario.state_upper, input_lower=scenario.input_lower,
-        input_upper=scenario.input_upper, rho_min=rho, big_m=big_m,
-        terminal_channels=terminal.channels, terminal_weight=terminal_weight,
-        damping_weight=damping_weight, verbose=verbose)
+        input_upper=scenario.input_upper, rho_min=rho, big_m=o.big_m,
+        terminal_channels=terminal.channels, terminal_weight=o.terminal_weight,
+        damping_weight=o.damping_weight, verbose=o.verbose)
     bodies = tuple(p.body for p in spec.invariants) + tuple(g.body for g in spec.goals)
     checker = TraceChecker(bodies, system.n_outputs)
     for index, body_depth in enumerate([p.depth for p in spec.invariants]
@@ -188,20 +159,20 @@ def run_mpc(
         if index >= len(spec.invariants):
             checker.compile(index, body_depth + 1)     # goal checks of executed samples
     setup_time = time.perf_counter() - setup_start
-    solve_options = {"time_limit": time_limit, "mip_rel_gap": mip_rel_gap, "threads": threads,
-                     "options": dict(SOLVER_OPTIONS)}
+    solve_options = {"time_limit": o.time_limit, "mip_rel_gap": o.mip_rel_gap,
+                     "threads": o.threads, "options": dict(SOLVER_OPTIONS)}
     solver = StepSolver(model, spec, checker, system, mode=obstacles, rho_min=rho,
-                        max_iterations=max_lazy_iterations, warm_start=warm_start,
-                        solve_options=solve_options, mip_start=mip_start)
+                        max_iterations=o.max_lazy_iterations, warm_start=o.warm_start,
+                        solve_options=solve_options, mip_start=o.mip_start)
     loop = _Loop(scenario, spec, model, solver, checker, terminal, rho=rho, h=h, L=L,
-                 plant=make_plant(plant, system, scenario.x0, heading0=heading0))
+                 plant=make_plant(plant, system, scenario.x0, heading0=o.heading0))
     loop.run(max_steps, progress)
     result = build_result(scenario, spec, loop, model, rho, setup_time=setup_time, options={
-        "horizon": H, "history": h, "obstacles": obstacles, "warm_start": bool(warm_start),
-        "mip_start": bool(mip_start),
-        "plant": plant, "strategy": strategy, "max_time": float(max_time), "big_m": big_m,
-        "terminal_weight": terminal_weight, "damping_weight": damping_weight,
-        "time_limit": time_limit, "mip_rel_gap": mip_rel_gap, "threads": threads,
+        "horizon": H, "history": h, "obstacles": obstacles, "warm_start": o.warm_start,
+        "mip_start": o.mip_start,
+        "plant": plant, "strategy": strategy, "max_time": float(o.max_time), "big_m": o.big_m,
+        "terminal_weight": o.terminal_weight, "damping_weight": o.damping_weight,
+        "time_limit": o.time_limit, "mip_rel_gap": o.mip_rel_gap, "threads": o.threads,
     })
     if loop.interrupted:
         result = dataclasses.replace(result, status=MpcStatus.INTERRUPTED)
@@ -224,42 +195,21 @@ def _signal_bounds(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def _check_options(scenario: Scenario, **o) -> dict:
+def _check_options(scenario: Scenario, options: MpcOptions | None) -> MpcOptions:
+    """The options, checked against the scenario (each field is checked by `MpcOptions`)."""
     if not isinstance(scenario, Scenario):
         raise ScenarioError(f"run_mpc needs a Scenario, got {type(scenario).__name__}")
-    for name in ("horizon", "history"):
-        value = o[name]
-        if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name ==
-                                                                          "horizon" else 0):
-            raise ScenarioError(f"{name} must be an integer number of steps >= "
-                                f"{1 if name == 'horizon' else 0}, got {value!r}")
-    rho = scenario.options.rho_min if o["rho_min"] is None else o["rho_min"]
-    if isinstance(rho, bool) or not isinstance(rho, int | float) or not math.isfinite(rho) \
-            or rho < 0:
-        raise ScenarioError(f"rho_min must be a finite number >= 0, got {rho!r}")
-    max_time = o["max_time"]
-    if isinstance(max_time, bool) or not isinstance(max_time, int | float) or not (
-            math.isfinite(max_time) and max_time > 0):
-        raise ScenarioError(f"max_time must be a positive number of seconds, got {max_time!r}")
-    for name, allowed in (("obstacles", OBSTACLE_MODES), ("plant", PLANTS),
-                          ("strategy", STRATEGIES)):
-        if o[name] not in allowed:
-            raise ScenarioError(f"{name} must be one of {', '.join(allowed)}, got {o[name]!r}")
-    if o["plant"] == "unicycle" and (scenario.system.n_states, scenario.system.n_inputs) != (
-            4, 2):
+    options = MpcOptions() if options is None else options
+    if not isinstance(options, MpcOptions):
+        raise TypeError(f"options must be an MpcOptions, got {type(options).__name__}")
+    if options.plant == "unicycle" and (scenario.system.n_states,
+                                        scenario.system.n_inputs) != (4, 2):
         raise ScenarioError("the unicycle plant needs the 2D double integrator "
                             "[x, y, vx, vy] with inputs [ax, ay]")
-    if not (isinstance(o["time_limit"], int | float) and o["time_limit"] > 0):
-        raise ScenarioError(f"time_limit must be a positive number of seconds, got "
-                            f"{o['time_limit']!r}")
-    if isinstance(o["max_lazy_iterations"], bool) or not isinstance(
-            o["max_lazy_iterations"], int) or o["max_lazy_iterations"] < 1:
-        raise ScenarioError(f"max_lazy_iterations must be a positive integer, got "
-                            f"{o['max_lazy_iterations']!r}")
     if not (np.isfinite(scenario.state_lower).all() and np.isfinite(scenario.state_upper).all()):
         raise ScenarioError(f"scenario {scenario.name!r}: the MPC needs finite state bounds "
                             "(its big-M values come from them)")
-    return {"rho_min": float(rho), "max_steps": int(round(max_time / scenario.dt))}
+    return options
 
 
 class _Loop:

@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from planners.errors import ScenarioError
     from planners.errors import SolverError
     from planners.mpc.loop import run_mpc
+    from planners.mpc.options import MpcOptions
     from planners.mpc.result import MpcStatus
     from planners.mpc.spec import MpcSpecError
     from planners.scenarios.scenario import load_scenario
@@ -64,6 +65,14 @@ def run(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
     except ScenarioError as exc:
         return _fail(str(exc).splitlines()[0], 2)
+    try:
+        options = MpcOptions(
+            horizon=args.horizon, history=args.history, rho_min=args.rho_min,
+            max_time=args.max_time, obstacles=args.obstacles, plant=args.plant,
+            strategy=args.strategy, warm_start=not args.no_warm_start, threads=args.threads,
+            time_limit=args.time_limit)
+    except ValueError as exc:
+        return _fail(str(exc), 2)
     from planners.progress import EXIT_INTERRUPTED
     from planners.progress import monitoring
 
@@ -72,10 +81,7 @@ def run(args: argparse.Namespace) -> int:
         monitor.phase("setting up the MPC (window model, exact checks)")
         try:
             result = run_mpc(
-                scenario, horizon=args.horizon, history=args.history, rho_min=args.rho_min,
-                max_time=args.max_time, obstacles=args.obstacles, plant=args.plant,
-                strategy=args.strategy, warm_start=not args.no_warm_start,
-                threads=args.threads, time_limit=args.time_limit,
+                scenario, options,
                 progress=lambda step, total: monitor.steps(step, total, dt=scenario.dt,
                                                            label="MPC step"))
         except (ScenarioError, MpcSpecError, InfeasibleSpecError, SolverError) as exc:
