@@ -74,10 +74,9 @@ class LazyOptions:
     """How instances are activated.
 
     Each round is a whole MILP solve, so row generation pays when few of many instances
-    matter (long horizons: Go-To-Goal's 201 instances, 77 activated; 3.1x faster) and loses
-    when the full model is small anyway (the stlpy problems' 11-31 instances: the extra first
-    round cost 10-70 % there, measured with `benchmarks/bench_milp.py`). Hence short parts are
-    encoded whole from the start, and a part is activated whole once it is mostly active.
+    matter (long horizons) and loses when the full model is small anyway (docs/choices.md).
+    Hence short parts are encoded whole from the start, and a part is activated whole once it
+    is mostly active.
 
     Attributes:
         dilation: also activate the instances within this many steps of a violated one.

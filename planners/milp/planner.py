@@ -219,14 +219,9 @@ def _options(options: MilpOptions | None) -> MilpOptions:
     return options
 
 
-#: HiGHS options of max-rho solves. Every trajectory is a feasible point of a max-rho model
-#: (rho is free), so HiGHS's feasibility-jump heuristic searches for what any rollout gives;
-#: off, cold max-rho solves (1 thread, best of 2, one run) went reach-avoid T = 10 0.031 ->
-#: 0.020 s, narrow-passage T = 21 0.198 -> 0.180 s, go-to-goal T = 40 0.421 -> 0.393 s,
-#: narrow-passage T = 50 0.842 -> 0.771 s, either-or T = 50 3.39 -> 2.86 s, multi-target
-#: 3.17 -> 2.48 s (random-multitarget 2.13 -> 2.25 s, door-puzzle 4.78 -> 4.70 s). Min-input
-#: keeps it: meeting rho >= rho_min is the hard part there (go-to-goal T = 40: 0.16 -> 0.23 s
-#: without it).
+#: HiGHS options of max-rho solves: every trajectory is feasible there (rho is free), so the
+#: feasibility-jump heuristic only finds what any rollout gives; min-input keeps it
+#: (docs/choices.md).
 MAX_RHO_HIGHS_OPTIONS = {"mip_heuristic_run_feasibility_jump": False}
 
 
@@ -263,9 +258,7 @@ def _with_seed(plan: Plan, seed_info: dict | None, reduction: WaitingReduction |
 
 
 #: HiGHS options of the tightened solves, which start from an incumbent near the optimum
-#: within tight bounds: no RINS/RENS sub-MIPs, which spent 4.2 of 5.7 s looking for better
-#: plans (Go-To-Goal T = 200, goal at its window's end, bounds from a 1.681 plan, 1 thread:
-#: 6.0 s with them, 2.0 s without).
+#: within tight bounds: no RINS/RENS sub-MIPs searching for better plans (docs/choices.md).
 TIGHTENED_HIGHS_OPTIONS = {"mip_heuristic_run_rins": False, "mip_heuristic_run_rens": False}
 
 

@@ -12,9 +12,8 @@ optimum: the rebuilt model has every plan of cost ``<= U``, the optimum among th
 
 Each bound is one LP; the ``2 n (N + 1)`` LPs share one HiGHS instance per worker thread,
 taken in time order for each coordinate and direction with the primal simplex (the previous
-basis stays feasible when only the objective changes: about 3 ms each for the paper's
-Go-To-Goal, N = 200, measured in ``benchmarks/bench_milp.py --tighten``). HiGHS releases the
-GIL while it solves, so the workers run in parallel.
+basis stays feasible when only the objective changes: a few milliseconds each,
+docs/choices.md). HiGHS releases the GIL while it solves, so the workers run in parallel.
 """
 
 from __future__ import annotations
@@ -128,13 +127,9 @@ def _relaxation(model: MilpModel, cutoff: float) -> highspy.Highs:
 
 #: Every round but the last solves for `ROUND_SECONDS`; if its incumbent is then
 #: `ROUND_IMPROVEMENT` (relative) cheaper than the cutoff, the next round tightens the bounds
-#: with it, otherwise the same model solves on for the time left. Measured on Go-To-Goal,
-#: N = 200: from the gradient planner's first plan (cost 34; polished to 1.82 before the first
-#: round, `MilpModel.polish_solution`) HiGHS found 1.84 within 3 s;
-#: proving the optimum 1.646 then takes 21-33 s with bounds at 1.82-1.84 and 13-36 s with bounds at
-#: 1.65-1.71 (HiGHS's branch and bound varies that much with nearly equal bounds), more than
-#: 200 s in the same full model without them. Stopping a solve at its first 2 % improvement
-#: instead (a HiGHS callback) went 34 -> 4.8 -> 4.7 -> 2.9 and took 105 s in all.
+#: with it, otherwise the same model solves on for the time left: a few seconds find a near
+#: optimal incumbent, and re-tightening on every small gain costs more than it saves
+#: (docs/choices.md).
 ROUND_SECONDS = 3.0
 ROUND_IMPROVEMENT = 0.02
 #: Rounds of bounds at most (the last one solves to the end).

@@ -21,8 +21,7 @@ the goal's robustness at ``b`` is the original one at ``tau``. So with the goal 
 
 The reduced problem's optima are optima of the original one, and its MILP has no window
 binaries: branch and bound no longer multiplies the obstacle proof by the window's witness
-times (Go-To-Goal T = 200: 51 witness times; the lazy MILP with dilation 0 and one thread took
-109 s with the window, 12 s without). The reduced rho of a plan is a lower bound of its exact
+times (docs/choices.md). The reduced rho of a plan is a lower bound of its exact
 rho (equal at the optimum, to the solver's gaps).
 
 Nothing else is assumed, so the reduction is exact; `waiting_reduction` returns None whenever a

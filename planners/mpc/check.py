@@ -3,11 +3,10 @@
 Inside the loop the MPC evaluates the same few bodies (one per invariant and goal) on signals
 of the same length at every step: the predicted window (lazy obstacle checks) and the newest
 executed samples (goal checks). `stljax.kernels.robustness.robustness_trace` re-derives the
-formula's
-plan and predicate arrays on every call (about 0.2 ms here); `TraceChecker` derives them once
-per body and calls one jitted function built on the same evaluator
-(`stljax.kernels.robustness._evaluate`, documented there for reuse), so a check costs a few tens of
-microseconds and gives the same numbers as the public kernels.
+formula's plan and predicate arrays on every call; `TraceChecker` derives them once per body
+and calls one jitted function built on the same evaluator (`stljax.kernels.robustness._evaluate`,
+documented there for reuse), so a check is several times cheaper (docs/choices.md) and gives
+the same numbers as the public kernels.
 """
 
 from __future__ import annotations

@@ -280,8 +280,7 @@ class StepSolver:
             live = self.model.set_integrality(on & ~fixed,
                                               request.goal_allowed & goal_on[:, None])
             # The shifted plan is given to MIP solves only: for an LP, HiGHS's own basis from the
-            # previous solve is the warm start (0.2 ms a solve here, against 4 ms when HiGHS is
-            # handed a primal solution instead).
+            # previous solve is the quicker warm start (docs/choices.md).
             ws = request.warm_start if (self.mip_start and live > 0) else None
             try:
                 solution = self.model.milp.solve(warm_start=ws, polish=live > 0,

@@ -86,11 +86,9 @@ from planners.progress import stop_requested
 from planners.scenarios.scenario import Scenario
 from stljax.language.formula import nnf
 
-#: HiGHS options of every step solve. Measured with HiGHS 1.16 on the window models (a few
-#: dozen live binaries at most): the feasibility-jump heuristic costs about 10 ms per MIP solve
-#: whatever the model's size, the RINS/RENS/reduced-cost sub-MIPs and restarts another 2-3x the
-#: branch and bound itself; none of them finds better plans here than the root LP and the
-#: shifted previous plan.
+#: HiGHS options of every step solve: on the small window models these heuristics and
+#: restarts cost more than the branch and bound and find no better plan than the root LP and
+#: the shifted previous plan (docs/choices.md).
 SOLVER_OPTIONS = {
     "mip_heuristic_run_feasibility_jump": False,
     "mip_heuristic_run_rins": False,

@@ -5,8 +5,7 @@ MPC predicts 20 steps. Until a window enters the horizon its rows cannot be impo
 objective ``min sum |u|`` alone keeps the vehicle at rest until it is too late to arrive (from
 rest, 2 s of the input bound 0.25 m/s^2 cover 0.5 m; ``strategy="none"`` misses the Go-To-Goal
 window, tested). Solving the whole window open loop first and tracking that plan is not
-affordable: with HiGHS the full-horizon MILP of Go-To-Goal does not finish in 60 s, and even a
-1 s-coarse version of it takes 3-5 s.
+affordable at every step (docs/choices.md).
 
 Strategy ``"goal"`` (the default): a terminal cost toward the *active* goal (the first goal not
 met yet, the paper's ``alpha(g, k)`` order). With ``c`` a target point the objective becomes
@@ -24,8 +23,8 @@ shortest path around the obstacles grown by rho_min (`planners.mpc.guide`), with
 A straight pull alone gets trapped at an obstacle face whose far side holds the goal (the
 pull's gradient along the face vanishes: seen on a corner geometry, where the vehicle crept up
 the face and missed the window). The obstacle rows stay hard, so the pull never trades safety.
-Measured: both paper scenarios meet every window (Go-To-Goal at 15.0 s; Multi-Waypoint at
-15.0 s and 26.4 s, with 3.6 s to spare), on the double integrator and on the unicycle.
+Both paper scenarios meet every window with it, on the double integrator and on the unicycle
+(tested; the goal times are in docs/choices.md).
 
 Strategy ``"none"``: no terminal rows, the paper's loop as printed; a goal is pursued only once
 its window is inside the horizon (kept to show why a strategy is needed).
