@@ -6,6 +6,8 @@ from planners.errors import InfeasibleSpecError
 from planners.errors import ModelError
 from planners.gradient.planner import GradientOptions
 from planners.gradient.planner import plan_gradient
+from planners.milp.lazy import LazyOptions
+from planners.milp.options import MilpOptions
 from planners.milp.planner import plan_milp
 from planners.milp.warmstart import warm_start_solution
 from planners.models.dynamics import LinearSystem
@@ -19,6 +21,7 @@ from planners.models.unicycle import linearization_rates
 from planners.models.unicycle import unicycle_step
 from planners.models.unicycle import unicycle_to_double_integrator
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.mpc.result import MpcResult
 from planners.mpc.result import MpcStatus
 from planners.mpc.result import StepFailure
@@ -46,10 +49,13 @@ __all__ = [
     "Comparison",
     "GradientOptions",
     "InfeasibleSpecError",
+    "LazyOptions",
     "LinearSystem",
     "LinearTrackingMPC",
     "LinearVsNonlinearResult",
+    "MilpOptions",
     "ModelError",
+    "MpcOptions",
     "MpcResult",
     "MpcSpecError",
     "MpcStatus",

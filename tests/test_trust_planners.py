@@ -20,6 +20,7 @@ from planners.compare import compare_planners
 from planners.compare import comparison_summary
 from planners.gradient.planner import GradientOptions
 from planners.mpc.loop import run_mpc
+from planners.mpc.options import MpcOptions
 from planners.mpc.result import MpcStatus
 from planners.plan import RHO_TOLERANCE
 from planners.plan import PlanStatus
@@ -61,7 +62,7 @@ def test_run_multi_waypoint_unicycle_below_rho_min_is_not_a_success(capsys):
 
 def test_mpc_applies_every_input_inside_the_input_box():
     scenario = load_scenario("reach-avoid")
-    result = run_mpc(scenario, threads=1)
+    result = run_mpc(scenario, MpcOptions(threads=1))
     assert result.status is MpcStatus.SUCCESS, result.summary()
     assert result.inputs.shape[0] == result.n_steps > 0
     assert (result.inputs >= scenario.input_lower).all(), result.inputs.min(axis=0)
@@ -154,8 +155,8 @@ def test_plan_tighten_that_did_nothing_says_so(monkeypatch, capsys):
 
     real = planners.milp.planner.plan_milp
 
-    def missed(scenario, **kwargs):  # as when the warm start misses the spec: no rounds
-        return real(scenario, **dict(kwargs, warm_start=None, tighten=False))
+    def missed(scenario, options, **kwargs):  # as when the warm start misses the spec
+        return real(scenario, replace(options, tighten=False), warm_start=None)
 
     monkeypatch.setattr(planners.milp.planner, "plan_milp", missed)
     code = main(["plan", "reach-avoid", "--objective", "min-input", "--tighten",
@@ -193,9 +194,9 @@ def test_infeasible_message_says_best_found_when_the_search_stopped(far_goal, mo
 
     real = planners.milp.planner.plan_milp
 
-    def time_limited(scenario, **kwargs):  # the diagnosis's max-rho search at its time limit
-        plan = real(scenario, **kwargs)
-        if kwargs.get("objective") == "max-rho":
+    def time_limited(scenario, *args, **kwargs):  # the diagnosis's max-rho search at its limit
+        plan = real(scenario, *args, **kwargs)
+        if scenario.options.objective == "max-rho":
             plan = dataclasses.replace(plan, status=PlanStatus.TIME_LIMIT)
         return plan
 
