@@ -8,9 +8,8 @@ fast. Adding a sub-command is adding a module.
 Exit codes: whatever ``run`` returns (0 success, 1 a result that is not a success), 2 for bad
 usage (argparse's message on stderr) or no sub-command (the help on stderr).
 
-The programs keep JAX's compiled kernels between runs (`use_jax_cache`): the gradient
-planner's first plan of a spec and horizon compiles for 3.6-3.8 s, then 1.0 s in a later run
-(narrow-passage, measured).
+The programs keep JAX's compiled kernels between runs (`use_jax_cache`), so that a later run
+does not compile the gradient planner again (docs/performance.md).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ EXPR instruction) and code is generated for it:
 The generated source depends on the structure only, never on the coefficients, window bounds
 or signal length, so changing a region's numbers does not compile again. It is written to a
 file in `cache_directory` under the hash of its text and compiled by numba with
-``cache=True``: a new structure costs 0.2-1 s once, then loads from disk in milliseconds.
+``cache=True``: a new structure compiles once, then loads from disk (docs/performance.md).
 
 Exactness. The generated loops run with ``fastmath={"nnan", "nsz"}`` (LLVM's plain vector
 min/max), which is exact where no NaN arises: before a trajectory is evaluated, one pass

@@ -1,14 +1,13 @@
 """The compiled CPU engine: a `stljax.kernels.program.Program` run over a batch with numba.
 
-XLA:CPU runs the JAX kernels at its fused-reduction speed, about 4x above the memory floor
-(`stljax.kernels.robustness`). Here each trajectory is evaluated on its own, in a few buffers that
-stay
+XLA:CPU runs the JAX kernels at its fused-reduction speed, well above the memory floor
+(docs/performance.md). Here each trajectory is evaluated on its own, in a few buffers that stay
 in the core's cache: its channels are copied once into contiguous planes, and every instruction
 is a tight loop over the plane rows that LLVM vectorises. The kernel releases the GIL, and the
-batch is cut into one slice per core, run on a thread pool (numba's own ``parallel=True``
-measured no faster and made the first compile 17 s instead of 12 s). The program is data (an
-int array), so one compiled kernel serves every formula: numba compiles it once per dtype
-(about 10 s, on first use) and caches it on disk.
+batch is cut into one slice per core, run on a thread pool (numba's own ``parallel=True`` was no
+faster and compiled slower, docs/performance.md). The program is data (an int array), so one
+compiled kernel serves every formula: numba compiles it once per dtype (on first use) and
+caches it on disk.
 
 Exactness. Each predicate ``a . s - b`` is summed in channel order with no fused multiply-add,
 in XLA:CPU's floating-point mode (FTZ and DAZ, set around every kernel by `run_in_slices`),
@@ -280,8 +279,8 @@ def _predicates(o, planes, lo, group, rows, weights, counts, bounds, is_min, neg
     """``o = op over the predicates `group` of (a . s - b)`` at the times ``lo ..`` (negated
     first when ``negate``: ``-min(p) = max(-p)``), one fused pass per one-channel predicate.
 
-    (Four predicates in one pass measured no faster: the passes run from L1, at the speed of
-    the NaN-propagating min/max.)"""
+    (Several predicates in one pass are no faster: the passes run from L1, at the speed of the
+    NaN-propagating min/max; docs/performance.md.)"""
     n = o.shape[0]
     for j in range(group.shape[0]):
         p = group[j]
@@ -321,7 +320,7 @@ def _copy_column(x, c, plane, first):
 def copy_planes(x, used, planes):
     """``planes[r] = x[:, used[r]]``: the channels the predicates read, made contiguous. Each
     common channel count gets its own copy of the loop, in which LLVM knows the stride
-    (measured 1.6x faster for 4 channels)."""
+    (faster than one generic loop, docs/performance.md)."""
     n = x.shape[1]
     for r in range(used.shape[0]):
         if n == 4:
@@ -411,7 +410,7 @@ def within(x, limit_bits):
     (``fastmath``, into which LLVM may inline this) can fold an integer comparison away."""
     flat = x.reshape(-1)
     ok = True
-    if flat.itemsize == 4:  # np.bitwise_and keeps int32 (`&` would widen to int64: 1.3x)
+    if flat.itemsize == 4:  # np.bitwise_and keeps int32; `&` widens to int64 (docs/performance.md)
         bits32, mask, limit32 = flat.view(np.int32), np.int32(0x7FFFFFFF), np.int32(limit_bits)
         for k in range(bits32.shape[0]):
             ok &= np.bitwise_and(bits32[k], mask) <= limit32

@@ -46,15 +46,14 @@ the next ``jnp`` operation would truncate a float64 JAX array; other results are
 
 Engines. ``engine="jax"`` runs the jitted kernels below. The CPU engines run the same plan,
 with the same time ranges and NaN rules, as compiled loops: ``engine="native"`` interprets it
-(`stljax.kernels.program`, `stljax.kernels.native`: one kernel for every formula, compiled once per
-dtype), and
-``engine="fused"`` generates code per formula structure (`stljax.kernels.codegen`,
-`stljax.kernels.fused`: each
-pointwise sub-formula one loop, and robustness at one time of a flat formula one kernel;
-0.2-1 s to compile a new structure once, then cached on disk). ``engine="auto"`` (the default)
-takes the fastest as measured (`benchmarks/bench_robustness.py`, README): the fused engine for
-concrete float32/float64 CPU arrays of at least `AUTO_FUSED_MIN_STEPS` trajectory-steps, the
-native engine for traces of at least `AUTO_NATIVE_MIN_STEPS`, JAX otherwise.
+(`stljax.kernels.program`, `stljax.kernels.native`: one kernel for every formula, compiled once
+per dtype), and ``engine="fused"`` generates code per formula structure
+(`stljax.kernels.codegen`, `stljax.kernels.fused`: each pointwise sub-formula one loop, and
+robustness at one time of a flat formula one kernel; compiled once per new structure, then
+cached on disk). ``engine="auto"`` (the default) takes the fastest as measured
+(docs/performance.md, `benchmarks/bench_robustness.py`): the fused engine for concrete
+float32/float64 CPU arrays of at least `AUTO_FUSED_MIN_STEPS` trajectory-steps, the native
+engine for traces of at least `AUTO_NATIVE_MIN_STEPS`, JAX otherwise.
 
 How the JAX kernels are fast (DESIGN.md, "Exact kernels"):
 
@@ -70,17 +69,17 @@ How the JAX kernels are fast (DESIGN.md, "Exact kernels"):
 * Predicates as a fused product: each predicate slices the few channels it reads over its
   time range (strided slices that XLA fuses into the consumer, no copy of the signal) and
   combines them with its coefficients; this fuses with the min/max that follow into one pass
-  over the signal. A ``(..., T, n) @ (n, P)`` matrix product measured about 3x slower on
-  XLA:CPU for ``n = 4`` (a dot with a 4-long contraction, its output written to memory), and
-  it would form ``0 * inf`` for infinite samples on channels a predicate does not read.
+  over the signal. A ``(..., T, n) @ (n, P)`` matrix product is slower on XLA:CPU for small
+  ``n`` (a dot with a short contraction, its output written to memory; docs/performance.md),
+  and it would form ``0 * inf`` for infinite samples on channels a predicate does not read.
 * Operands stored once. A window or until reads its operand several times, and XLA:CPU
   fuses a cheap elementwise producer into each consumer, so every consumer would read the
   whole interleaved ``(B, T, n)`` signal again (5 reads of it for the nav spec's trace). The
   operand of every temporal operator (but a plain reduction at a single time, which stays
   fused) is computed in a `jax.lax.cond` whose two branches are the same function: a
-  branch's result is a buffer that the consumers read. Measured 1.3-1.6x faster traces on
-  XLA:CPU (`jax.lax.optimization_barrier` does not do this: XLA:CPU removes it before
-  fusion). A `(B, L)` plane is 4x smaller than the signal it is computed from.
+  branch's result is a buffer that the consumers read, which makes traces faster on XLA:CPU
+  (docs/performance.md; `jax.lax.optimization_barrier` does not do this: XLA:CPU removes it
+  before fusion). A `(B, L)` plane is 4x smaller than the signal it is computed from.
 * Windows and until in O(T) whatever the width (`stljax.kernels.windows`).
 
 `robustness_fn` returns the kernel as a pure function of the signal, to be traced inside a
@@ -139,7 +138,7 @@ ENGINES: tuple[str, ...] = ("auto", "jax", "native", "fused")
 
 #: Below this many trajectory-steps ``engine="auto"`` keeps the JAX kernels for traces: their
 #: per-call cost is small there too, and the native engine's first use on a machine compiles it
-#: (about 10 s per dtype, then cached on disk), which a planner's one-trajectory check should
+#: (then cached on disk; docs/performance.md), which a planner's one-trajectory check should
 #: not pay.
 AUTO_NATIVE_MIN_STEPS = 2**15
 

@@ -17,12 +17,11 @@ without materialising any trace:
   variadic arg-min, no trace written to memory), then only the samples of the first block that
   holds the extreme are gathered and searched again.
 
-XLA:CPU (jaxlib 0.10, measured on the paper's Go-To-Goal spec): the block extremes go through
-XLA's reduce, which XLA:CPU hands to YNNPACK, fast on the block values the predicates' fusion
-writes; the value-only search (``locate=False``) is a halving tree of elementwise min/max, as
-in `stljax.kernels.robustness`, because one long reduction handed to YNNPACK made it copy the
-channel
-planes first (about 20x slower). YNNPACK's min/max reductions may drop NaN, so a trajectory
+XLA:CPU (jaxlib 0.10): the block extremes go through XLA's reduce, which XLA:CPU hands to
+YNNPACK, fast on the block values the predicates' fusion writes; the value-only search
+(``locate=False``) is a halving tree of elementwise min/max, as in `stljax.kernels.robustness`,
+because one long reduction handed to YNNPACK made it copy the channel planes first, far slower
+(docs/performance.md). YNNPACK's min/max reductions may drop NaN, so a trajectory
 with a NaN sample can get a number here: `stljax.verify` flags such trajectories separately
 (they are invalid whatever their robustness).
 """

@@ -13,8 +13,8 @@ with two overlapping windows (min and max are idempotent); for until,
 
 with ``M_k`` the min of left over ``k`` samples, and a last step over the remaining ``r``
 samples, ``max(B_K(s), min(M_r(s), B_K(s + r)))``. That is ``log2(w) <= 6`` passes of shifted
-slices, which XLA fuses: O(n) work with a small constant, measured about 5x faster than the
-block scans below on XLA:CPU for ``w = 51``. Wider windows use the block algorithms.
+slices, which XLA fuses: O(n) work with a small constant, faster than the block scans below on
+XLA:CPU for such widths (docs/performance.md). Wider windows use the block algorithms.
 
 Sliding min/max (van Herk / Gil-Werman). Pad the input to whole blocks of ``w`` samples with
 the identity (+inf for min, -inf for max), take the prefix and suffix cumulative min within
@@ -55,15 +55,8 @@ prefix-until ``P``; such maps compose as ``(a1, g1) then (a2, g2) = (min(a1, a2)
 max(g1, min(g2, a1)))``. So the block until is two scans, one backward (clamps and the
 suffix-min together) and one forward.
 
-All scans use `_scan`, a radix-4 scan (O(n) work, O(log n) depth) that XLA:CPU runs faster than
-`jax.lax.associative_scan`. Measured alternatives for a suffix min over ``(1e5, 1000)`` float32
-on XLA:CPU (process CPU time, relative to radix 4): radix 2, 8 and 16 1.4x, 1.2x and 1.2x
-slower; blocked scans (blocks of 4-40 samples scanned by sequential column ops or by masked
-doubling, a scan of the block totals, one combine pass) 1.1-3.5x slower, as XLA does not
-vectorise the column/stack pattern (doubling over the whole axis needs 10 passes). A sequential
-`jax.lax.fori_loop` over time is 3x faster, but only on a time-major ``(T, B)`` array: the
-transposes to and from it cost more than it saves, and a ``(B / W, T, W)`` lane layout makes the
-loop slower than radix 4.
+All scans use `_scan`, a radix-4 scan (O(n) work, O(log n) depth), the fastest on XLA:CPU of
+the radixes, blocked scans and time loops that were measured (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -99,7 +92,7 @@ def reduce(x: jax.Array, kind: Kind, *, keepdims: bool = False) -> jax.Array:
 
     Computed by halving (``op`` of the two, possibly overlapping, halves until one sample is
     left): elementwise min/max propagate NaN on every backend, and on XLA:CPU the halving
-    fuses with the producer of ``x`` and runs about 2x faster than ``jnp.min``.
+    fuses with the producer of ``x``, faster than ``jnp.min`` (docs/performance.md).
     """
     if x.shape[-1] == 0:
         shape = x.shape[:-1] + ((1,) if keepdims else ())
@@ -142,7 +135,7 @@ def _scan(
     are scanned by ``k - 1`` applications of ``fn`` on whole columns, the group totals are
     scanned recursively (``n / k`` of them), and each group's exclusive prefix is combined in.
     Unlike `jax.lax.associative_scan` it needs no interior padding and only ``k`` column slices
-    of a reshape per level: measured about 1.5x faster on XLA:CPU for min over 1 000 steps.
+    of a reshape per level, which makes it faster on XLA:CPU (docs/performance.md).
     """
     if reverse:
         flipped = tuple(jnp.flip(x, axis=-1) for x in elems)

@@ -43,7 +43,7 @@ which times are evaluated. It costs ``O(L w)`` for ``L`` evaluation times and a 
 `jax.lax.scan` over the window offsets. The exact kernels' O(T) block and clamp-scan schemes
 rest on the distributivity of min over max, which log-sum-exp lacks: applied to soft operations
 they give a different function, whose value at a time depends on the alignment of the blocks,
-with a looser bound and programs several times slower to compile (tried and measured).
+with a looser bound and programs slower to compile (docs/performance.md).
 Release is the same algebra with the roles of min and max exchanged (``outer="min"``), never a
 negation, so the sound variant stays below the exact value there too. The error bounds are in
 `stljax.smooth.bound`.
@@ -176,9 +176,9 @@ def associative_cumulative(
         x: ``(..., n)`` array.
         op: associative binary operation, elementwise on arrays.
         reverse: suffix instead of prefix.
-        method: ``"sequential"``, a `jax.lax.scan` (O(n) depth; the default: on CPU it runs
-            as fast as the tree at planning sizes and compiles 5-10x quicker, gradients
-            included), or ``"tree"``, `jax.lax.associative_scan` (O(log n) depth).
+        method: ``"sequential"``, a `jax.lax.scan` (O(n) depth; the default: on CPU as fast as
+            the tree at planning sizes and quicker to compile, docs/performance.md), or
+            ``"tree"``, `jax.lax.associative_scan` (O(log n) depth).
     """
     n = x.shape[-1]
     if n <= 1:
