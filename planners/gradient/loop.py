@@ -19,8 +19,8 @@ of the sum over restarts (each restart's loss depends only on its own parameters
 geometrically from ``beta_start`` to ``beta_end``.
 
 The iterations run as a `jax.lax.while_loop` over chunks of a `jax.lax.scan` of
-``chunk_length`` Adam steps (measured faster than a Python loop around a jitted step; see
-the benchmark). After each chunk the *sound* smooth robustness of every restart, a lower
+``chunk_length`` Adam steps (faster than a Python loop around a jitted step,
+docs/performance.md). After each chunk the *sound* smooth robustness of every restart, a lower
 bound of the exact one at any temperature, evaluated at ``beta_end`` where it is the tightest,
 rates the iterate: each restart keeps its best checkpoint, and with
 ``stop_when_certified`` the loop ends at the first chunk where some restart looks certified

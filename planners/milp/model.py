@@ -464,9 +464,8 @@ class MilpModel:
         face boundary), so it is labelled again (`complete_warm_start`) and re-optimised, up
         to ``rounds`` LPs or until the objective stops improving. A gradient plan that merely
         meets the spec becomes the optimum of its choices: HiGHS then starts from an
-        incumbent near the optimum instead of searching for one (measured in
-        ``benchmarks/bench_milp.py --warm-vs-cold``). Returns ``values`` itself when no LP
-        improves it.
+        incumbent near the optimum instead of searching for one (docs/performance.md). Returns
+        ``values`` itself when no LP improves it.
         """
         full = np.asarray(values, float)
         objective = float(self.arrays.col_cost @ full)

@@ -53,7 +53,8 @@ from planners.models.dynamics import ModelError
 ArrayLike = Any
 
 DEFAULT_SUBSTEPS = 4
-"""RK4 sub-steps per sample: at dt = 0.1 s, 3e-10 m of error after 3 s at 1 m/s, 2 rad/s."""
+"""RK4 sub-steps per sample: far more accurate than the plans need at dt = 0.1 s
+(docs/performance.md)."""
 
 V_MIN = 1e-3
 """Speed (m/s) below which the feedback-linearisation map returns ω = 0."""

@@ -88,8 +88,8 @@ def _openblas_thread_setters() -> tuple:
 def _single_threaded_blas() -> Iterator[None]:
     """Run SLSQP's tiny dense algebra on one BLAS thread (this thread only).
 
-    On a busy 2-core machine OpenBLAS's thread hand-off made each SLSQP iteration on the
-    40-variable problem ~100x slower (21 ms instead of 0.2 ms, measured).
+    OpenBLAS's thread hand-off dominates such small problems on a busy machine
+    (docs/performance.md).
     """
     setters = _openblas_thread_setters()
     previous = [setter(1) for setter in setters]
