@@ -28,6 +28,9 @@ def _active_engine(request):
     """Tell `helpers.formulas` which engine the running test checks (its ``engine``
     parameter): the fused engine's random formulas share a pool of structures."""
     callspec = getattr(request.node, "callspec", None)
-    helpers.ACTIVE_ENGINE[0] = callspec.params.get("engine") if callspec else None
+    engine = callspec.params.get("engine") if callspec else None
+    if request.node.get_closest_marker("structure_pool"):  # every engine in one test
+        engine = "fused"
+    helpers.ACTIVE_ENGINE[0] = engine
     yield
     helpers.ACTIVE_ENGINE[0] = None

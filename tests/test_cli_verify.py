@@ -277,6 +277,7 @@ def test_no_command_exits_2(capsys):
     assert main(["--help"]) == 0
 
 
+@pytest.mark.slow
 def test_console_script_in_a_subprocess(files):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     run = subprocess.run(

@@ -123,6 +123,7 @@ def test_tables_and_figure(scenario, comparison, tmp_path):
     assert any(label.startswith("MILP") for label in labels)
 
 
+@pytest.mark.slow
 def test_cli_compare(tmp_path, capsys):
     out = tmp_path / "cmp.png"
     code = main(["compare", "reach-avoid", "--restarts", "32", "--iterations", "600",
@@ -145,6 +146,7 @@ def test_cli_compare_usage_errors(capsys):
 # -- plan_milp(warm_start="gradient") and planners plan --warm-start gradient -------------------
 
 
+@pytest.mark.slow
 def test_plan_milp_warm_started_from_the_gradient_planner(scenario):
     from planners.milp.planner import plan_milp
 

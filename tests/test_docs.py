@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")),
          *sorted((ROOT / "examples").glob("*.md"))]
 LINK = re.compile(r"\]\(([^)#\s]+)?(#[^)\s]*)?\)")
+CODE = re.compile(r"```.*?```|`[^`\n]*`", re.S)  # fenced blocks and inline code: no links
 
 
 def _anchors(page: Path) -> set[str]:
@@ -33,7 +34,7 @@ def _anchors(page: Path) -> set[str]:
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_relative_links_and_anchors_resolve(page):
-    for target, anchor in LINK.findall(page.read_text()):
+    for target, anchor in LINK.findall(CODE.sub("", page.read_text())):
         if target.startswith(("http://", "https://", "mailto:")):
             continue
         linked = (page.parent / target).resolve() if target else page
@@ -49,6 +50,7 @@ def test_api_page_lists_every_public_name():
         assert not missing, f"docs/api.md lacks {package.__name__}: {missing}"
 
 
+@pytest.mark.slow
 def test_the_api_reference_builds(tmp_path):
     env = dict(os.environ, JAX_PLATFORMS="cpu", STLKIT_JAX_CACHE_DIR="off")
     run = subprocess.run([sys.executable, "-W", "error", "-m", "pdoc", "-o", str(tmp_path),

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,6 +40,7 @@ def test_examples_folder_lists_every_script():
             encoding="utf-8")
 
 
+@pytest.mark.slow
 def test_verify_fleet_csv(tmp_path):
     stdout = _run("verify_fleet_csv.py", tmp_path)
     assert _written(tmp_path) == {"fleet.csv", "regions.toml", "results.csv"}
@@ -53,6 +55,7 @@ def test_verify_fleet_csv(tmp_path):
     assert len(rows) == 12 and sum(r["status"] == "violated" for r in rows) == 6
 
 
+@pytest.mark.slow
 def test_plan_custom_scenario(tmp_path):
     stdout = _run("plan_custom_scenario.py", tmp_path)
     assert _written(tmp_path) == {"around-the-wall.png"}
@@ -61,6 +64,7 @@ def test_plan_custom_scenario(tmp_path):
     assert "exact robustness of the plan: 0.1000 (required >= 0.1)" in stdout
 
 
+@pytest.mark.slow
 def test_smooth_loss_jax(tmp_path):
     stdout = _run("smooth_loss_jax.py", tmp_path)
     assert _written(tmp_path) == {"path.csv"}

@@ -96,6 +96,7 @@ def test_min_input_objective_meets_rho_min(reach_avoid):
     assert plan.objective == pytest.approx(plan.input_l1)
 
 
+@pytest.mark.slow
 def test_unicycle_is_planned_directly(reach_avoid):
     opts = GradientOptions(model="unicycle", restarts=32, iterations=600, check_every=50,
                            speed_limit=1.0, turn_rate_limit=1.0)
@@ -119,6 +120,7 @@ def test_float64_and_clip_map(reach_avoid):
     assert np.all(np.abs(plan.inputs) <= 0.5)
 
 
+@pytest.mark.slow
 def test_python_loop_baseline_matches_the_compiled_loop(reach_avoid):
     from planners.gradient.problem import build_problem
 

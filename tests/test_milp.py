@@ -408,6 +408,7 @@ def test_encoder_activation_columns_switch_instances():
         enc.require(ge(1.0), np.array([0, 1]), activation=switch[:1])
 
 
+@pytest.mark.slow
 def test_warm_start_with_threads_in_a_fresh_process():
     """The warm start's completion solve must start HiGHS's scheduler with the requested
     thread count (it used to start it with the default, and the MIP then failed)."""

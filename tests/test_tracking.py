@@ -158,6 +158,7 @@ def test_linear_mpc_reports_an_infeasible_start():
 # -- the nonlinear MPC --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_nonlinear_mpc_improves_on_its_guess_within_the_bounds():
     unicycle, H = Unicycle(0.1), 8  # the horizon of SHORT: one compilation for the module
     mpc = NonlinearTrackingMPC(unicycle, H, input_weight=0.01, position_bound=1.0,

@@ -176,6 +176,7 @@ def _has_incumbent(line: str) -> bool:
     return "incumbent " in line and "incumbent -" not in line
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_plan_prints_the_best_plan_writes_the_figure_and_exits_130(tmp_path):
     fig = tmp_path / "plan.png"
     done, seen = _interrupt_after(
@@ -189,13 +190,14 @@ def test_ctrl_c_in_plan_prints_the_best_plan_writes_the_figure_and_exits_130(tmp
 
 
 LONG_RUN = double_integrator_toml(
-    "long-run", "alw(not(X(1:2,t) in obstacle)) and ev_[60,70](X(1:2,t) in goal)")
+    "long-run", "alw(not(X(1:2,t) in obstacle)) and ev_[600,610](X(1:2,t) in goal)")
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_run_keeps_the_steps_done_writes_the_figure_and_exits_130(tmp_path):
     path, fig = tmp_path / "long.toml", tmp_path / "run.png"
     path.write_text(LONG_RUN)
-    done, seen = _interrupt_after(["run", str(path), "--out", str(fig)],
+    done, seen = _interrupt_after(["run", str(path), "--max-time", "1000", "--out", str(fig)],
                                   lambda line: "MPC step" in line)
     assert done.returncode == 130, done.stderr
     assert "Traceback" not in done.stderr
@@ -203,10 +205,12 @@ def test_ctrl_c_in_run_keeps_the_steps_done_writes_the_figure_and_exits_130(tmp_
     assert head[0] == ("scenario long-run: interrupted (stopped by the user (Ctrl-C): the steps "
                        "done so far)")
     steps = int(head[1].split()[1])
-    assert 0 <= steps < 700  # the goal window is at 60-70 s: the run had not ended
+    # the goal window is at 600-610 s (about 8 s of running): the run had not ended
+    assert 0 <= steps < 6000
     assert f"figure written to {fig}" in done.stdout and fig.read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_compare_all_keeps_the_rows_done_and_exits_130(tmp_path):
     done, seen = _interrupt_after(
         ["compare", "--all", "--restarts", "8", "--iterations", "50", "--threads", "1",

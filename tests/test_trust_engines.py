@@ -240,6 +240,7 @@ def _hard_signal(rng: np.random.Generator, shape, dtype) -> np.ndarray:
     return x
 
 
+@pytest.mark.structure_pool
 @settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=8, max_end=5),

@@ -257,6 +257,7 @@ def test_compare_table_words_follow_the_status(comparison):
 # -- the gradient planner's "certified" ----------------------------------------------------
 
 
+@pytest.mark.slow
 def test_gradient_stop_when_certified_needs_the_exact_rho(monkeypatch):
     # The sound smooth rho may exceed the exact one by a rounding error: an early stop that
     # the exact kernels do not confirm must not end the round, nor be called certified.

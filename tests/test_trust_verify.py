@@ -131,6 +131,7 @@ def test_critical_computes_float64_in_float64():
     assert np.asarray(found.robustness).dtype == np.float64
 
 
+@pytest.mark.slow
 def test_cli_float64_file_is_computed_in_float64(tmp_path):
     np.save(tmp_path / "big.npy", np.full((1, 10, 1), BIG))
     np.save(tmp_path / "tiny.npy", np.full((1, 10, 1), 1 - 1e-9))

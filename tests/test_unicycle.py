@@ -98,6 +98,7 @@ def test_rollout_equals_repeated_steps_and_broadcasts():
     assert model.rollout(pose0[0], controls).shape == (3, 6, 3)
 
 
+@pytest.mark.slow
 def test_rollout_is_differentiable():
     model = Unicycle(0.1)
     pose0 = jnp.array([0.0, 0.0, 0.2])

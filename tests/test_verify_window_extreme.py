@@ -133,6 +133,7 @@ def test_pointwise_root_and_constants():
     until=st.sampled_from(["inclusive", "strict"]),
     ties=st.booleans(),
 )
+@pytest.mark.slow
 def test_random_formulas_match_the_chain_through_traces(formula, extra, t, seed, until, ties):
     signals = _signals((5, t + horizon(formula) + 1 + extra, 3), seed, ties=ties)
     _assert_same(formula, signals, t=t, until=until, kernel=False)
