@@ -4,6 +4,7 @@ a test that needs x64 uses a local ``jax.enable_x64(True)``. Warnings are errors
 import os
 
 import helpers
+import jax
 import pytest
 from hypothesis import HealthCheck
 from hypothesis import settings
@@ -13,12 +14,25 @@ from hypothesis import settings
 # configuration nor write to the user's cache (tested on its own in a subprocess).
 os.environ["STLKIT_JAX_CACHE_DIR"] = "off"
 
+# JAX's persistent compilation cache, as the command-line programs use it (a cache: the compiled
+# code and the numbers are the same; x64 and every other setting stay at JAX's defaults). It is
+# shared by pytest-xdist's workers and kept between runs, so a warm run compiles nothing again:
+# STLKIT_TEST_JAX_CACHE_DIR names it (default ~/.cache/stlkit/tests/jax), "off" turns it off.
+_jax_cache = os.environ.get("STLKIT_TEST_JAX_CACHE_DIR") or os.path.join(
+    os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+    "stlkit", "tests", "jax")
+if _jax_cache.lower() != "off":
+    jax.config.update("jax_compilation_cache_dir", _jax_cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
 # Hypothesis profiles (``--hypothesis-profile``): ``ci`` (the default, the README's test
-# command) draws every test's full budget; ``dev`` (the quick tier) a quarter of it
+# command) draws every test's full budget at random; ``dev`` (the quick tier) a quarter of it,
+# the same draws every run (derandomized: a warm run finds their kernels compiled)
 # (`helpers.examples`, `helpers.pool_size`).
 settings.register_profile("ci", max_examples=100, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("dev", max_examples=25, deadline=None,
+settings.register_profile("dev", max_examples=25, deadline=None, derandomize=True,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 

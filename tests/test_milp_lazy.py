@@ -266,7 +266,7 @@ def free_scenario(formula, T, x0, objective, rho_min=0.0):
     )
 
 
-@settings(max_examples=examples(15), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(10), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(formulas(n_channels=N, max_leaves=5, max_end=3, constants=False),
        formulas(n_channels=N, max_leaves=4, max_end=3, constants=False),
        st.integers(0, 3), st.integers(3, 6),

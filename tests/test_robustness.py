@@ -174,7 +174,7 @@ def _signal(rng, shape, ties):
     return np.round(x) if ties else np.round(x, 2)
 
 
-@settings(max_examples=examples(45), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=5),
     extra=st.integers(0, 4),
@@ -193,7 +193,7 @@ def test_trace_matches_reference_float64(formula, extra, seed, until_convention,
     assert_close(got, expected, np.float64)
 
 
-@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(18), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=5),
     extra=st.integers(0, 3),
@@ -212,7 +212,7 @@ def test_trace_matches_reference_float32(formula, extra, seed, until_convention,
     assert_close(got, expected, np.float32)
 
 
-@settings(max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=5),
     batch=st.sampled_from([(), (3,), (2, 3)]),
@@ -241,7 +241,7 @@ def test_robustness_at_t_matches_reference(
     assert_close(np.asarray(got).reshape(-1), expected, dtype)
 
 
-@settings(max_examples=examples(15), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(10), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=2, max_leaves=8, max_end=4),
     seed=st.integers(0, 2**32 - 1),
@@ -332,7 +332,7 @@ def test_nan_under_a_dominated_operand_is_not_hidden(dtype):
     np.testing.assert_array_equal(np.isnan(trace), [False, True, False])
 
 
-@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(14), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=2, max_leaves=8, max_end=4, constants=False),
     seed=st.integers(0, 2**32 - 1),

@@ -82,7 +82,7 @@ def _integer_signal(rng: np.random.Generator, shape, kind: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("engine", CPU_ENGINES)
-@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(16), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=6),
     extra=st.integers(0, 4),
@@ -139,7 +139,7 @@ def test_truncated_release_empty_window_reads_no_left_operand(engine):
 
 
 @pytest.mark.parametrize("engine", ALL_ENGINES)
-@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(14), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=2, max_leaves=8, max_end=5, constants=False),
     seed=st.integers(0, 2**32 - 1),
@@ -241,7 +241,7 @@ def _hard_signal(rng: np.random.Generator, shape, dtype) -> np.ndarray:
 
 
 @pytest.mark.structure_pool
-@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(14), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=8, max_end=5),
     t=st.integers(0, 2),

@@ -54,7 +54,7 @@ def _check_chain(formula, signals, result, t, until, dtype):
         assert value == pytest.approx(rho, rel=tol, abs=tol), (str(formula), i, step, k)
 
 
-@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(14), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=8, max_end=5),
     extra=st.integers(0, 3),

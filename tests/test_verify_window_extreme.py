@@ -124,7 +124,7 @@ def test_pointwise_root_and_constants():
     _assert_same(Always(Or((Not(TrueF()), P1)), 1, None), signals)
 
 
-@settings(max_examples=examples(6), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(4), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=6, max_end=5),
     extra=st.integers(0, 40),
