@@ -60,3 +60,10 @@ def test_the_api_reference_builds(tmp_path):
     for page in ("stljax.html", "planners.html"):
         html = (tmp_path / page).read_text()
         assert "robustness" in html or "plan_milp" in html
+
+
+def test_ci_runs_the_readmes_test_command():
+    readme = (ROOT / "README.md").read_text()
+    command = re.search(r'pip install -e "\.\[test\]" && \.venv/bin/python (-m pytest [^\n]*)',
+                        readme).group(1)
+    assert f'"$venv/bin/python" {command}\n' in (ROOT / ".ci" / "run").read_text()

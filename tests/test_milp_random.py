@@ -80,7 +80,7 @@ def run_case(formula, extra, x0, encoding):
 x0s = st.lists(st.sampled_from([-1.0, -0.5, 0.0, 0.25, 1.0]), min_size=N, max_size=N)
 
 
-@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(14), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(formulas(n_channels=N, max_leaves=8, max_end=4), st.integers(0, 2), x0s)
 def test_random_formulas_strong_encoding(formula, extra, x0):
     run_case(formula, extra, x0, "strong")

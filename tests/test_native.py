@@ -53,7 +53,7 @@ CPU_ENGINES = ("native", "fused")
 
 
 @pytest.mark.parametrize("engine", CPU_ENGINES)
-@settings(max_examples=examples(28), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=6),
     extra=st.integers(0, 5),

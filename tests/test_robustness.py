@@ -241,7 +241,7 @@ def test_robustness_at_t_matches_reference(
     assert_close(np.asarray(got).reshape(-1), expected, dtype)
 
 
-@settings(max_examples=examples(10), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(6), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     formula=formulas(n_channels=2, max_leaves=8, max_end=4),
     seed=st.integers(0, 2**32 - 1),

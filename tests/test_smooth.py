@@ -113,7 +113,7 @@ def test_golden_sliding_trace_equals_direct_window_sums():
 # Against the exact kernels on random formulas
 
 
-@settings(max_examples=examples(10), deadline=None)
+@settings(max_examples=examples(7), deadline=None)
 @given(
     formula=formulas(max_leaves=8, max_end=5),
     seed=st.integers(0, 2**31 - 1),

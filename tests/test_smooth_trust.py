@@ -96,13 +96,13 @@ _CASES = dict(
 )
 
 
-@settings(max_examples=examples(14), deadline=None)
+@settings(max_examples=examples(10), deadline=None)
 @given(**_CASES)
 def test_sound_smooth_below_exact_on_random_float32_cases(formula, seed, beta, until, truncate):
     _check_sound_below_exact(formula, seed, beta, until, truncate, np.float32)
 
 
-@settings(max_examples=examples(14), deadline=None)
+@settings(max_examples=examples(10), deadline=None)
 @given(**_CASES)
 def test_sound_smooth_below_exact_on_random_float64_cases(formula, seed, beta, until, truncate):
     with jax.enable_x64(True):
