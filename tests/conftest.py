@@ -17,7 +17,8 @@ os.environ["STLKIT_JAX_CACHE_DIR"] = "off"
 # JAX's persistent compilation cache, as the command-line programs use it (a cache: the compiled
 # code and the numbers are the same; x64 and every other setting stay at JAX's defaults). It is
 # shared by pytest-xdist's workers and kept between runs, so a warm run compiles nothing again:
-# STLKIT_TEST_JAX_CACHE_DIR names it (default ~/.cache/stlkit/tests/jax), "off" turns it off.
+# STLKIT_TEST_JAX_CACHE_DIR names it (default ~/.cache/stlkit/tests/jax, about 20 MB per full
+# run's new draws; delete it to reclaim the space), "off" turns it off.
 _jax_cache = os.environ.get("STLKIT_TEST_JAX_CACHE_DIR") or os.path.join(
     os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
     "stlkit", "tests", "jax")
