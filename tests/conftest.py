@@ -22,7 +22,18 @@ os.environ["STLKIT_JAX_CACHE_DIR"] = "off"
 _jax_cache = os.environ.get("STLKIT_TEST_JAX_CACHE_DIR") or os.path.join(
     os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
     "stlkit", "tests", "jax")
-if _jax_cache.lower() != "off":
+
+def _writable(path: str) -> bool:
+    """Whether the cache directory exists or can be made, and can be written (else JAX would
+    warn on every write, and warnings are errors)."""
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK)
+
+
+if _jax_cache.lower() != "off" and _writable(_jax_cache):
     jax.config.update("jax_compilation_cache_dir", _jax_cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
