@@ -1,6 +1,7 @@
 """Test configuration. The tests run in JAX's default configuration (x64 off), as users do;
 a test that needs x64 uses a local ``jax.enable_x64(True)``. Warnings are errors (pyproject)."""
 
+import importlib.util
 import os
 
 import helpers
@@ -17,11 +18,12 @@ os.environ["STLKIT_JAX_CACHE_DIR"] = "off"
 # JAX's persistent compilation cache, as the command-line programs use it (a cache: the compiled
 # code and the numbers are the same; x64 and every other setting stay at JAX's defaults). It is
 # shared by pytest-xdist's workers and kept between runs, so a warm run compiles nothing again:
-# STLKIT_TEST_JAX_CACHE_DIR names it (default ~/.cache/stlkit/tests/jax, about 20 MB per full
-# run's new draws; delete it to reclaim the space), "off" turns it off.
+# STLKIT_TEST_JAX_CACHE_DIR names it (default ~/.cache/stlkit/tests/jax, at most 1 GiB), "off"
+# turns it off.
 _jax_cache = os.environ.get("STLKIT_TEST_JAX_CACHE_DIR") or os.path.join(
     os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
     "stlkit", "tests", "jax")
+
 
 def _writable(path: str) -> bool:
     """Whether the cache directory exists or can be made, and can be written (else JAX would
@@ -33,10 +35,17 @@ def _writable(path: str) -> bool:
     return os.access(path, os.W_OK)
 
 
-if _jax_cache.lower() != "off" and _writable(_jax_cache):
+def _lockable() -> bool:
+    """Whether JAX can lock its cache (with filelock, from the test extra): a size limit turns
+    the lock on, so one worker never reads an entry that the other is writing."""
+    return importlib.util.find_spec("filelock") is not None
+
+
+if _jax_cache.lower() != "off" and _writable(_jax_cache) and _lockable():
     jax.config.update("jax_compilation_cache_dir", _jax_cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_max_size", 1 << 30)  # least recently used go
 
 # Hypothesis profiles (``--hypothesis-profile``): ``ci`` (the default, the README's test
 # command) draws every test's full budget at random; ``dev`` (the quick tier) a quarter of it,
