@@ -1,8 +1,8 @@
 """Test configuration. The tests run in JAX's default configuration (x64 off), as users do;
 a test that needs x64 uses a local ``jax.enable_x64(True)``. Warnings are errors (pyproject)."""
 
-import importlib.util
 import os
+import shutil
 
 import helpers
 import jax
@@ -18,11 +18,16 @@ os.environ["STLKIT_JAX_CACHE_DIR"] = "off"
 # JAX's persistent compilation cache, as the command-line programs use it (a cache: the compiled
 # code and the numbers are the same; x64 and every other setting stay at JAX's defaults). It is
 # shared by pytest-xdist's workers and kept between runs, so a warm run compiles nothing again:
-# STLKIT_TEST_JAX_CACHE_DIR names it (default ~/.cache/stlkit/tests/jax, at most 1 GiB), "off"
-# turns it off.
+# STLKIT_TEST_JAX_CACHE_DIR names it (default ~/.cache/stlkit/tests/jax), "off" turns it off.
+# JAX writes entries without a lock (a size limit would lock and rescan the folder on every
+# write: 1 min 40 s more per suite), so a worker may read an entry the other is writing: JAX
+# then compiles it again and warns (that one warning is ignored, pyproject.toml).
 _jax_cache = os.environ.get("STLKIT_TEST_JAX_CACHE_DIR") or os.path.join(
     os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
     "stlkit", "tests", "jax")
+
+#: The test JAX cache is emptied when a session starts with more than this in it.
+JAX_CACHE_LIMIT_BYTES = 1 << 30
 
 
 def _writable(path: str) -> bool:
@@ -35,17 +40,23 @@ def _writable(path: str) -> bool:
     return os.access(path, os.W_OK)
 
 
-def _lockable() -> bool:
-    """Whether JAX can lock its cache (with filelock, from the test extra): a size limit turns
-    the lock on, so one worker never reads an entry that the other is writing."""
-    return importlib.util.find_spec("filelock") is not None
+def _prune(path: str) -> None:
+    """Empty the cache when it holds more than `JAX_CACHE_LIMIT_BYTES` (once per session, by
+    the process that starts it, before any worker runs)."""
+    if os.environ.get("PYTEST_XDIST_WORKER") or not os.path.isdir(path):
+        return
+    with os.scandir(path) as entries:
+        size = sum(e.stat().st_size for e in entries if e.is_file())
+    if size > JAX_CACHE_LIMIT_BYTES:
+        shutil.rmtree(path, ignore_errors=True)
 
 
-if _jax_cache.lower() != "off" and _writable(_jax_cache) and _lockable():
-    jax.config.update("jax_compilation_cache_dir", _jax_cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    jax.config.update("jax_compilation_cache_max_size", 1 << 30)  # least recently used go
+if _jax_cache.lower() != "off":
+    _prune(_jax_cache)
+    if _writable(_jax_cache):
+        jax.config.update("jax_compilation_cache_dir", _jax_cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 # Hypothesis profiles (``--hypothesis-profile``): ``ci`` (the default, the README's test
 # command) draws every test's full budget at random; ``dev`` (the quick tier) a quarter of it,
