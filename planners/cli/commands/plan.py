@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from planners.milp.planner import SEED_SOURCES
+
 NAME = "plan"
 HELP = ("Plan a scenario open loop with the exact MILP planner (HiGHS): print a summary table "
         "and optionally write a figure.")
@@ -41,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input-weight", type=float, help="lambda of the max-rho objective")
     parser.add_argument("--encoding", choices=("strong", "standard"), default="strong",
                         help="our encoding (default) or stlpy's standard one (baseline)")
-    parser.add_argument("--warm-start", choices=("gradient", "mpc"),
+    parser.add_argument("--warm-start", choices=tuple(SEED_SOURCES),
                         help="start HiGHS from a plan of the gradient planner (stopped at its "
                              "first plan that meets the spec; JAX compiles it on first use) or "
                              "of the closed-loop MPC")
