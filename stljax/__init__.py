@@ -16,21 +16,30 @@ from stljax.language.formula import And
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
 from stljax.language.formula import Formula
+from stljax.language.formula import Historically
 from stljax.language.formula import Implies
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 from stljax.language.formula import always
 from stljax.language.formula import conj
 from stljax.language.formula import disj
 from stljax.language.formula import eventually
+from stljax.language.formula import historically
 from stljax.language.formula import linear_predicate
 from stljax.language.formula import nnf
+from stljax.language.formula import once
 from stljax.language.formula import predicates
+from stljax.language.formula import prev
+from stljax.language.formula import since
 from stljax.language.formula import until
+from stljax.language.horizon import history
 from stljax.language.horizon import horizon
 from stljax.language.parser import parse
 from stljax.language.printing import to_string
@@ -55,8 +64,10 @@ __all__ = [
     "FalseF",
     "Formula",
     "FormulaError",
+    "Historically",
     "Implies",
     "Not",
+    "Once",
     "Or",
     "ParseError",
     "Polytope",
@@ -64,9 +75,11 @@ __all__ = [
     "RegionError",
     "Release",
     "SignalError",
+    "Since",
     "Status",
     "Summary",
     "TrajectoryFileError",
+    "Trigger",
     "TrueF",
     "UNTIL_CONVENTIONS",
     "Until",
@@ -76,17 +89,22 @@ __all__ = [
     "critical",
     "disj",
     "eventually",
+    "historically",
+    "history",
     "horizon",
     "inside",
     "linear_predicate",
     "nnf",
+    "once",
     "open_trajectories",
     "outside",
     "parse",
     "predicates",
+    "prev",
     "robustness",
     "robustness_fn",
     "robustness_trace",
+    "since",
     "smooth_error_bound",
     "smooth_robustness",
     "smooth_robustness_trace",

@@ -19,11 +19,15 @@ from stljax.language.formula import And
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
 from stljax.language.formula import Formula
+from stljax.language.formula import Historically
 from stljax.language.formula import Implies
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 from stljax.language.horizon import horizon
@@ -65,8 +69,10 @@ def formulas(
     max_end: int = 6,
     allow_unbounded: bool = True,
     constants: bool = True,
+    past: bool = False,
 ) -> st.SearchStrategy[Formula]:
-    """Random formulas over every operator, nesting depth >= 4 in most draws.
+    """Random formulas over every operator, nesting depth >= 4 in most draws (``past``: the
+    past-time operators too, mixed with the future-time ones).
 
     Half the draws come from `formulas_of_depth` (depth 4 or 5 by construction), half from a
     recursive strategy that also yields small formulas (and shrinks to them). While a test of
@@ -75,12 +81,13 @@ def formulas(
     """
     deep = formulas_of_depth(
         4, 5, n_channels=n_channels, max_end=max_end, allow_unbounded=allow_unbounded,
-        constants=constants, max_leaves=max_leaves,
+        constants=constants, max_leaves=max_leaves, past=past,
     )
     free = st.one_of(
-        _recursive_formulas(n_channels, max_leaves, max_end, allow_unbounded, constants), deep
+        _recursive_formulas(n_channels, max_leaves, max_end, allow_unbounded, constants, past),
+        deep,
     )
-    key = (n_channels, max_leaves, max_end, allow_unbounded, constants)
+    key = (n_channels, max_leaves, max_end, allow_unbounded, constants, past)
     return _engine_aware(free, key)
 
 
@@ -116,18 +123,18 @@ def examples(n: int) -> int:
 
 @functools.cache
 def structure_pool(n_channels: int, max_leaves: int, max_end: int, allow_unbounded: bool,
-                   constants: bool) -> tuple[Formula, ...]:
+                   constants: bool, past: bool = False) -> tuple[Formula, ...]:
     """A fixed, seeded set of `pool_size` formula structures over every operator: the flat
     ones the fused engine compiles to one kernel (each temporal operator over pointwise
     operands) and deep ones (depth 1-5) for its interpreter."""
-    rng = random.Random(20261222)
+    rng = random.Random(20261222 + past)
     pool: list[Formula] = []
     size = pool_size()
     while len(pool) < size:
         d = (0, 1, 2, 3, 4, 5)[len(pool) % 6]
         budget = [max_leaves]
         formula = _seeded_formula(rng, max(d, 1), n_channels, max_end, allow_unbounded,
-                                  constants, budget, flat=d == 0)
+                                  constants, budget, flat=d == 0, past=past)
         if formula not in pool:
             pool.append(formula)
     return tuple(pool)
@@ -135,7 +142,7 @@ def structure_pool(n_channels: int, max_leaves: int, max_end: int, allow_unbound
 
 def _seeded_formula(rng: random.Random, depth: int, n_channels: int, max_end: int,
                     allow_unbounded: bool, constants: bool, budget: list[int], *,
-                    flat: bool = False) -> Formula:
+                    flat: bool = False, past: bool = False) -> Formula:
     """A formula of nesting depth ``depth`` (``flat``: temporal operators over pointwise
     operands only) from ``rng``."""
     def leaf() -> Formula:
@@ -163,15 +170,16 @@ def _seeded_formula(rng: random.Random, depth: int, n_channels: int, max_end: in
             return start, None
         return start, rng.randint(start, max_end)
 
+    temporal = _TEMPORAL_OPERATORS + (_PAST_OPERATORS if past else ())
     if flat:
-        parts = [_temporal(rng.choice(("always", "eventually", "until", "release")),
-                           pointwise(1), pointwise(1), window()) for _ in range(2)]
+        parts = [_temporal(rng.choice(temporal), pointwise(1), pointwise(1), window())
+                 for _ in range(2)]
         return And(tuple(parts)) if rng.random() < 0.5 else Or(tuple(parts))
     if depth == 0 or budget[0] <= 1:
         return leaf()
-    op = rng.choice(_OPERATORS)
+    op = rng.choice(_OPERATORS + (_PAST_OPERATORS if past else ()))
     main = _seeded_formula(rng, depth - 1, n_channels, max_end, allow_unbounded, constants,
-                           budget)
+                           budget, past=past)
     other = leaf() if budget[0] <= 2 or rng.random() < 0.5 else pointwise(1)
     pair = [main, other]
     rng.shuffle(pair)
@@ -181,15 +189,24 @@ def _seeded_formula(rng: random.Random, depth: int, n_channels: int, max_end: in
         return (And if op == "and" else Or)(tuple(pair))
     if op == "implies":
         return Implies(*pair)
-    if op in ("always", "eventually"):
-        return (Always if op == "always" else Eventually)(main, *window())
-    return (Until if op == "until" else Release)(*pair, *window())
+    return _temporal(op, main, pair[0] if pair[1] is main else pair[1], window(),
+                     swap=pair[1] is main)
 
 
-def _temporal(op: str, a: Formula, b: Formula, window: tuple[int, int | None]) -> Formula:
-    if op in ("always", "eventually"):
-        return (Always if op == "always" else Eventually)(a, *window)
-    return (Until if op == "until" else Release)(a, b, *window)
+_TEMPORAL_OPERATORS = ("always", "eventually", "until", "release")
+_PAST_OPERATORS = ("once", "historically", "since", "trigger")
+_TEMPORAL_NODES = {
+    "always": Always, "eventually": Eventually, "until": Until, "release": Release,
+    "once": Once, "historically": Historically, "since": Since, "trigger": Trigger,
+}
+
+
+def _temporal(op: str, a: Formula, b: Formula, window: tuple[int, int | None], *,
+              swap: bool = False) -> Formula:
+    kind = _TEMPORAL_NODES[op]
+    if kind in (Always, Eventually, Once, Historically):
+        return kind(a, *window)
+    return kind(b, a, *window) if swap else kind(a, b, *window)
 
 
 def _renumber(draw: st.DrawFn, formula: Formula, max_end: int) -> Formula:
@@ -215,14 +232,15 @@ def _renumber(draw: st.DrawFn, formula: Formula, max_end: int) -> Formula:
     else:
         start = min(start, max_end - 1)
         end = draw(st.integers(start + 1, max_end))
-    if isinstance(formula, (Always, Eventually)):
+    if isinstance(formula, (Always, Eventually, Once, Historically)):
         return type(formula)(_renumber(draw, formula.child, max_end), start, end)
     return type(formula)(_renumber(draw, formula.left, max_end),
                          _renumber(draw, formula.right, max_end), start, end)
 
 
 def _recursive_formulas(
-    n_channels: int, max_leaves: int, max_end: int, allow_unbounded: bool, constants: bool
+    n_channels: int, max_leaves: int, max_end: int, allow_unbounded: bool, constants: bool,
+    past: bool = False,
 ) -> st.SearchStrategy[Formula]:
     leaves = predicates_strategy(n_channels)
     if constants:
@@ -240,6 +258,12 @@ def _recursive_formulas(
             st.tuples(children, interval).map(lambda c: Eventually(c[0], *c[1])),
             st.tuples(pair, interval).map(lambda c: Until(*c[0], *c[1])),
             st.tuples(pair, interval).map(lambda c: Release(*c[0], *c[1])),
+            *(() if not past else (
+                st.tuples(children, interval).map(lambda c: Once(c[0], *c[1])),
+                st.tuples(children, interval).map(lambda c: Historically(c[0], *c[1])),
+                st.tuples(pair, interval).map(lambda c: Since(*c[0], *c[1])),
+                st.tuples(pair, interval).map(lambda c: Trigger(*c[0], *c[1])),
+            )),
         )
 
     return st.recursive(leaves, extend, max_leaves=max_leaves)
@@ -260,6 +284,7 @@ def _formula_of_depth(
     leaves: st.SearchStrategy[Formula],
     interval: st.SearchStrategy,
     budget: list[int],
+    past: bool = False,
 ) -> Formula:
     """A formula whose longest root-to-leaf path has exactly ``depth`` operators.
 
@@ -269,15 +294,15 @@ def _formula_of_depth(
     if depth == 0:
         budget[0] -= 1
         return draw(leaves)
-    op = draw(st.sampled_from(_OPERATORS))
-    arity = {"not": 1, "always": 1, "eventually": 1}.get(op, 2)
+    op = draw(st.sampled_from(_OPERATORS + (_PAST_OPERATORS if past else ())))
+    arity = {"not": 1, "always": 1, "eventually": 1, "once": 1, "historically": 1}.get(op, 2)
     if op in ("and", "or"):
         arity = draw(st.integers(2, 3))
-    main = draw(_formula_of_depth(depth - 1, leaves, interval, budget))
+    main = draw(_formula_of_depth(depth - 1, leaves, interval, budget, past))
     others = []
     for _ in range(arity - 1):
         side_depth = draw(st.integers(0, min(1, depth - 1))) if budget[0] > 2 else 0
-        others.append(draw(_formula_of_depth(side_depth, leaves, interval, budget)))
+        others.append(draw(_formula_of_depth(side_depth, leaves, interval, budget, past)))
     position = draw(st.integers(0, arity - 1))
     operands = others[:position] + [main] + others[position:]
     if op == "not":
@@ -289,13 +314,10 @@ def _formula_of_depth(
     if op == "implies":
         return Implies(*operands)
     start, end = draw(interval)
-    if op == "always":
-        return Always(main, start, end)
-    if op == "eventually":
-        return Eventually(main, start, end)
-    if op == "until":
-        return Until(*operands, start, end)
-    return Release(*operands, start, end)
+    kind = _TEMPORAL_NODES[op]
+    if kind in (Always, Eventually, Once, Historically):
+        return kind(main, start, end)
+    return kind(*operands, start, end)
 
 
 def formulas_of_depth(
@@ -306,8 +328,10 @@ def formulas_of_depth(
     allow_unbounded: bool = True,
     constants: bool = True,
     max_leaves: int = 12,
+    past: bool = False,
 ) -> st.SearchStrategy[Formula]:
-    """Random formulas over every operator with nesting depth in ``[min_depth, max_depth]``.
+    """Random formulas over every operator with nesting depth in ``[min_depth, max_depth]``
+    (``past``: the past-time operators too).
 
     Windows include zero-width ones (``end == start``) and, with ``allow_unbounded``, windows
     reaching the end of the signal (``end=None``).
@@ -320,7 +344,7 @@ def formulas_of_depth(
         )
     interval = intervals(max_end=max_end, allow_unbounded=allow_unbounded)
     return st.integers(min_depth, max_depth).flatmap(
-        lambda depth: _formula_of_depth(depth, leaves, interval, [max_leaves])
+        lambda depth: _formula_of_depth(depth, leaves, interval, [max_leaves], past)
     )
 
 
@@ -367,7 +391,9 @@ def reference_robustness(
 
     Straight from the quantitative semantics (stljax/language/formula.py,
     stljax/kernels/robustness.py):
-    ``I = [t, t']`` (inclusive) or ``[t, t'-1]`` (strict) for until and release; an unbounded
+    ``I = [t, t']`` (inclusive) or ``[t, t'-1]`` (strict) for until and release, ``[t', t]``
+    or ``[t'+1, t]`` for since and trigger over ``t' in [t-b, t-a]`` clipped at 0 (an unbounded
+    past window starts at 0; an empty one gives the identity); an unbounded
     window ends at the last time its operand is defined (``T - 1 - horizon(operand)``, or
     ``T - 1`` with ``truncate``); with ``truncate`` windows are clipped at ``T - 1`` and an empty
     one gives the identity (+inf for min, -inf for max). NaN propagates through min and max.
@@ -385,6 +411,10 @@ def reference_robustness(
     def window(node: Formula, t: int, end_of_signal: int) -> range:
         hi = end_of_signal if node.end is None else min(t + node.end, end_of_signal)
         return range(t + node.start, hi + 1)
+
+    def past_window(node: Formula, t: int) -> range:
+        lo = 0 if node.end is None else max(0, t - node.end)
+        return range(lo, t - node.start + 1)
 
     def rho(node: Formula, t: int) -> float:
         key = (id(node), t)
@@ -428,6 +458,21 @@ def reference_robustness(
                     values.append(_nanmax([rho(node.right, u), _nanmax(rho(node.left, v)
                                                                       for v in held)]))
             return _nanmax(values) if isinstance(node, Until) else _nanmin(values)
+        if isinstance(node, Historically):
+            return _nanmin(rho(node.child, u) for u in past_window(node, t))
+        if isinstance(node, Once):
+            return _nanmax(rho(node.child, u) for u in past_window(node, t))
+        if isinstance(node, Since | Trigger):
+            values = []
+            for u in past_window(node, t):
+                held = range(u + 1, t + 1) if strict else range(u, t + 1)
+                if isinstance(node, Since):
+                    values.append(_nanmin([rho(node.right, u), _nanmin(rho(node.left, v)
+                                                                      for v in held)]))
+                else:
+                    values.append(_nanmax([rho(node.right, u), _nanmax(rho(node.left, v)
+                                                                      for v in held)]))
+            return _nanmax(values) if isinstance(node, Since) else _nanmin(values)
         raise TypeError(f"unknown node {type(node).__name__}")
 
     return rho(formula, t)

@@ -1,8 +1,12 @@
 """The STL formula language: immutable, hashable AST nodes, builders and negation normal form.
 
 Time inside a formula is in integer steps. Intervals are closed, ``[start, end]`` with
-``0 <= start <= end``, relative to the time of evaluation; ``end=None`` means unbounded: the
-window reaches the last sample of the signal (or of the planning horizon).
+``0 <= start <= end``, relative to the time of evaluation ``t``: ``[t+start, t+end]`` for the
+future-time operators (always, eventually, until, release), ``[t-end, t-start]`` for the
+past-time ones (once, historically, since, trigger; ``prev`` is ``H[1,1]``). ``end=None``
+means unbounded: a future window reaches the last sample of the signal (or of the planning
+horizon), a past window the first sample. A past window is clipped at time 0, and an empty
+window gives the identity of its min/max (as rtamt).
 
 A `Predicate` is the linear inequality ``sum_i coefficients[i] * s[channels[i]] - bound >= 0``;
 its robustness is the left-hand side. The predicates that `stljax.parse` builds also carry a
@@ -430,8 +434,48 @@ class Release(_Binary):
     """
 
 
+@dataclass(frozen=True)
+class Once(_Temporal):
+    """``O[start,end] child``: robustness is the max of ``rho(child)`` over the past window
+    ``[t-end, t-start]``, clipped at the first sample (``end=None``: back to time 0). An empty
+    window (``t < start``) gives -inf, the identity of max (as rtamt)."""
+
+
+@dataclass(frozen=True)
+class Historically(_Temporal):
+    """``H[start,end] child``: robustness is the min of ``rho(child)`` over the past window
+    ``[t-end, t-start]``, clipped at the first sample; an empty window gives +inf. ``prev
+    child`` is ``H[1,1] child``: the previous sample, +inf at time 0 (rtamt's ``prev``)."""
+
+
+@dataclass(frozen=True)
+class Since(_Binary):
+    """``left S[start,end] right``, the past mirror of until.
+
+    rho(t) = max over t' in [t-end, t-start], t' >= 0, of min(rho_right(t'), min over t'' in
+    [t', t] of rho_left(t'')). With the kernels' ``until="strict"`` convention t'' runs over
+    ``(t', t]`` (rtamt's since). An empty window gives -inf.
+    """
+
+
+@dataclass(frozen=True)
+class Trigger(_Binary):
+    """``left trigger[start,end] right``, the dual of since: ``!(!left S[start,end] !right)``.
+
+    rho(t) = min over t' in [t-end, t-start], t' >= 0, of max(rho_right(t'), max over t'' in
+    [t', t] of rho_left(t'')) (``(t', t]`` when strict). It exists so that negation normal form
+    needs no `Not` above a since. An empty window gives +inf.
+    """
+
+
 TEMPORAL_UNARY = (Always, Eventually)
 TEMPORAL_BINARY = (Until, Release)
+PAST_UNARY = (Once, Historically)
+PAST_BINARY = (Since, Trigger)
+FUTURE = TEMPORAL_UNARY + TEMPORAL_BINARY
+"""The future-time operators: their windows ``[t+start, t+end]`` look ahead."""
+PAST = PAST_UNARY + PAST_BINARY
+"""The past-time operators: their windows ``[t-end, t-start]`` look back."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -475,6 +519,31 @@ def until(left: Formula, right: Formula, start: int = 0, end: int | None = None)
     return Until(left, right, start, end)
 
 
+def once(child: Formula, start: int = 0, end: int | None = None) -> Once:
+    """``O[start,end] child`` (``end=None``: back to the first sample)."""
+    return Once(child, start, end)
+
+
+def historically(child: Formula, start: int = 0, end: int | None = None) -> Historically:
+    """``H[start,end] child`` (``end=None``: back to the first sample)."""
+    return Historically(child, start, end)
+
+
+def since(left: Formula, right: Formula, start: int = 0, end: int | None = None) -> Since:
+    """``left S[start,end] right``."""
+    return Since(left, right, start, end)
+
+
+def prev(child: Formula) -> Historically:
+    """``prev child``: ``child`` at the previous sample, +inf at time 0 (``H[1,1] child``)."""
+    return Historically(child, 1, 1)
+
+
+def is_past_time(formula: Formula) -> bool:
+    """True when the formula has no future-time operator (it reads no sample after ``t``)."""
+    return not any(isinstance(node, FUTURE) for node in walk(formula))
+
+
 def linear_predicate(
     coefficients: Sequence[float], bound: float = 0.0, *, name: str | None = None
 ) -> Predicate:
@@ -513,6 +582,9 @@ def n_channels(formula: Formula) -> int:
     return max((p.n_channels for p in predicates(formula)), default=0)
 
 
+_DUAL = {Until: Release, Release: Until, Since: Trigger, Trigger: Since}
+
+
 def nnf(formula: Formula) -> Formula:
     """Negation normal form: no `Not` and no `Implies`; negations are folded into predicates.
 
@@ -542,10 +614,16 @@ def _nnf(node: Formula, negate: bool) -> Formula:
         if negate:
             kind = Eventually if kind is Always else Always
         return kind(child, node.start, node.end)
-    if isinstance(node, Until | Release):
+    if isinstance(node, Once | Historically):
+        child = _nnf(node.child, negate)
+        kind = type(node)
+        if negate:
+            kind = Once if kind is Historically else Historically
+        return kind(child, node.start, node.end)
+    if isinstance(node, Until | Release | Since | Trigger):
         left, right = _nnf(node.left, negate), _nnf(node.right, negate)
         kind = type(node)
         if negate:
-            kind = Release if kind is Until else Until
+            kind = _DUAL[kind]
         return kind(left, right, node.start, node.end)
     raise TypeError(f"unknown formula node {type(node).__name__}")

@@ -1,4 +1,4 @@
-"""Formula horizon (the paper's eq. 10, after Dokhanchi et al.), in steps.
+"""Formula horizon (the paper's eq. 10, after Dokhanchi et al.) and history, in steps.
 
 Robustness at time t needs samples up to ``t + horizon(phi)``:
 
@@ -7,13 +7,18 @@ Robustness at time t needs samples up to ``t + horizon(phi)``:
 
 An unbounded operator (``end=None``, e.g. the paper's plain ``alw``) looks to the end of the
 signal whatever its length, so it adds only its ``start`` to the horizon: a signal is long
-enough for it as soon as its window is not empty.
+enough for it as soon as its window is not empty. Past-time operators (once, historically,
+since, trigger) add nothing: ``h(O[a,b] phi) = h(phi)``.
+
+Symmetrically, robustness at time t reads samples back to ``t - history(phi)``: a past-time
+operator adds its ``end`` (``None``: back to the first sample, whatever t), the others add
+nothing. Both are upper bounds (``O[2,5] F[0,3] x`` reads at most ``t + 1``; its horizon is 3).
 """
 
 from __future__ import annotations
 
-from stljax.language.formula import TEMPORAL_BINARY
-from stljax.language.formula import TEMPORAL_UNARY
+from stljax.language.formula import FUTURE
+from stljax.language.formula import PAST
 from stljax.language.formula import FalseF
 from stljax.language.formula import Formula
 from stljax.language.formula import Predicate
@@ -25,14 +30,29 @@ def horizon(formula: Formula) -> int:
     if isinstance(formula, TrueF | FalseF | Predicate):
         return 0
     inner = max((horizon(child) for child in formula.children), default=0)
-    if isinstance(formula, TEMPORAL_UNARY + TEMPORAL_BINARY):
+    if isinstance(formula, FUTURE):
         reach = formula.start if formula.end is None else formula.end
         return reach + inner
     return inner
 
 
+def history(formula: Formula) -> int | None:
+    """Number of steps before the evaluation time that ``formula`` reads, ``None`` when an
+    unbounded past-time operator reads back to the first sample (see module doc)."""
+    if isinstance(formula, TrueF | FalseF | Predicate):
+        return 0
+    inner = [history(child) for child in formula.children]
+    if any(h is None for h in inner):
+        return None
+    deepest = max(inner, default=0)
+    if isinstance(formula, PAST):
+        return None if formula.end is None else formula.end + deepest
+    return deepest
+
+
 def is_bounded(formula: Formula) -> bool:
-    """True when no temporal operator of the formula is unbounded."""
-    if isinstance(formula, TEMPORAL_UNARY + TEMPORAL_BINARY) and formula.end is None:
+    """True when no future-time operator of the formula is unbounded (an online monitor
+    gives every verdict a bounded number of samples after its time)."""
+    if isinstance(formula, FUTURE) and formula.end is None:
         return False
     return all(is_bounded(child) for child in formula.children)

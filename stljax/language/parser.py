@@ -22,9 +22,13 @@ Two syntaxes are accepted, and may be mixed:
   ``R[a,b]``/``release[a,b]`` (without interval: ``[0, inf]``), ``!``/``not``,
   ``&``/``&&``/``and``, ``|``/``||``/``or``, ``->``/``implies`` (right-associative), ``true``,
   ``false``, linear comparisons ``2*x - y + 0.5 >= 0``, ``3*(x - y) <= 1``, ``x/2 > y``, and
-  memberships ``x in lane`` (1-D region) or ``(x, y) in goal``.
+  memberships ``x in lane`` (1-D region) or ``(x, y) in goal``. Past-time operators with
+  rtamt's spellings: ``O[a,b]``/``once[a,b]``, ``H[a,b]``/``historically[a,b]`` (without
+  interval: back to the first sample), binary ``S[a,b]``/``since[a,b]`` and its dual
+  ``trigger[a,b]``, and ``prev``/``Y`` (the previous sample, ``H[1,1]``: +inf at time 0, as
+  rtamt's ``prev``).
 
-Precedence, loosest first: ``->``, ``|``, ``&``, ``U``/``R`` (chaining them needs
+Precedence, loosest first: ``->``, ``|``, ``&``, ``U``/``R``/``S`` (chaining them needs
 parentheses), unary (``!`` and the temporal prefixes, whose operand is the next unary formula:
 ``G x >= 0 & y >= 0`` is ``(G(x >= 0)) & (y >= 0)``), comparisons and ``in``, then ``+ -``,
 ``* /`` and unary minus. Comments run from ``#`` or ``%`` to the end of the line.
@@ -78,12 +82,16 @@ from stljax.language.formula import And
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
 from stljax.language.formula import Formula
+from stljax.language.formula import Historically
 from stljax.language.formula import Implies
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
 from stljax.language.formula import SpecContext
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 from stljax.language.formula import seconds_to_steps
@@ -98,16 +106,22 @@ _NOT = ("!", "not")
 _AND = ("&", "&&", "and")
 _OR = ("|", "||", "or")
 _IMPLIES = ("->", "implies")
-_UNTIL = {"U": Until, "until": Until, "R": Release, "release": Release}
+_UNTIL = {
+    "U": Until, "until": Until, "R": Release, "release": Release,
+    "S": Since, "since": Since, "trigger": Trigger,
+}
 _PREFIX = {
     "G": Always, "always": Always, "alw": Always, "alw_": Always,
     "F": Eventually, "eventually": Eventually, "ev": Eventually, "ev_": Eventually,
+    "O": Once, "once": Once, "H": Historically, "historically": Historically,
 }
+_PREVIOUS = ("prev", "Y")
 _INTERVAL_REQUIRED = ("alw_", "ev_")
 _RELATIONS = (">=", ">", "<=", "<")
 
 RESERVED_WORDS = frozenset(
-    {*_NOT, *_AND, *_OR, *_IMPLIES, *_UNTIL, *_PREFIX, "true", "false", "in", "inf"}
+    {*_NOT, *_AND, *_OR, *_IMPLIES, *_UNTIL, *_PREFIX, *_PREVIOUS, "true", "false", "in",
+     "inf"}
 )
 """Words of the syntax that cannot name a signal, a region or a constant."""
 
@@ -449,6 +463,16 @@ class _Parser:
                 start, end = 0, None
             child = self.formula(self.unary())
             return self.item(_PREFIX[token.text](child, start, end), token.position)
+        if token.kind == "name" and token.text in _PREVIOUS:
+            self.advance()
+            if self.at("["):
+                raise self.error(
+                    f"{token.text!r} takes no interval (it is the previous sample; use "
+                    f"O[a,b] or H[a,b] for a window)",
+                    self.token.position,
+                )
+            child = self.formula(self.unary())
+            return self.item(Historically(child, 1, 1), token.position)
         return self.comparison()
 
     def interval(self) -> tuple[int, int | None]:

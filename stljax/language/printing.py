@@ -17,17 +17,26 @@ from stljax.language.formula import And
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
 from stljax.language.formula import Formula
+from stljax.language.formula import Historically
 from stljax.language.formula import Implies
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 from stljax.language.formula import spec_context
 from stljax.language.formula import steps_to_seconds_text
 
 Names = tuple[str | None, ...] | None
+
+_LETTERS = {
+    Always: "G", Eventually: "F", Once: "O", Historically: "H",
+    Until: " U", Release: " R", Since: " S", Trigger: " trigger",
+}
 
 
 def to_string(
@@ -115,12 +124,10 @@ def _print(node: Formula, signals: Names, dt: float | None) -> str:
         return "(" + sep.join(_print(op, signals, dt) for op in node.operands) + ")"
     if isinstance(node, Implies):
         return f"({_print(node.left, signals, dt)} -> {_print(node.right, signals, dt)})"
-    if isinstance(node, Always | Eventually):
-        letter = "G" if isinstance(node, Always) else "F"
+    if isinstance(node, Always | Eventually | Once | Historically):
         interval = _interval(node.start, node.end, dt)
-        return f"{letter}{interval}({_print(node.child, signals, dt)})"
-    if isinstance(node, Until | Release):
-        letter = "U" if isinstance(node, Until) else "R"
+        return f"{_LETTERS[type(node)]}{interval}({_print(node.child, signals, dt)})"
+    if isinstance(node, Until | Release | Since | Trigger):
         left, right = _print(node.left, signals, dt), _print(node.right, signals, dt)
-        return f"({left} {letter}{_interval(node.start, node.end, dt)} {right})"
+        return f"({left}{_LETTERS[type(node)]}{_interval(node.start, node.end, dt)} {right})"
     raise TypeError(f"unknown formula node {type(node).__name__}")
