@@ -45,11 +45,15 @@ from stljax.language.formula import And
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
 from stljax.language.formula import Formula
+from stljax.language.formula import Historically
 from stljax.language.formula import Implies
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 
@@ -62,8 +66,10 @@ class PlanNode(NamedTuple):
 
     Attributes:
         kind: ``"true"``, ``"false"``, ``"pred"``, ``"not"``, ``"and"``, ``"or"``,
-            ``"implies"``, ``"always"``, ``"eventually"``, ``"until"`` or ``"release"``.
-        children: operand plans (``(left, right)`` for implies, until and release).
+            ``"implies"``, ``"always"``, ``"eventually"``, ``"until"``, ``"release"``, or the
+            past-time ``"once"``, ``"historically"``, ``"since"``, ``"trigger"``.
+        children: operand plans (``(left, right)`` for implies, until, release, since and
+            trigger).
         start: window start in steps (temporal nodes).
         end: window end in steps, ``None`` for unbounded (temporal nodes).
         index: column of the predicate in the stacked coefficient matrix (``"pred"``).
@@ -85,6 +91,9 @@ class PlanNode(NamedTuple):
 
 
 _TEMPORAL_KINDS = {Always: "always", Eventually: "eventually", Until: "until", Release: "release"}
+_PAST_KINDS = {Once: "once", Historically: "historically", Since: "since", Trigger: "trigger"}
+PAST_KINDS = frozenset(_PAST_KINDS.values())
+"""Plan kinds of the past-time operators (windows ``[t-end, t-start]``, no horizon)."""
 _BOOLEAN_KINDS = {Not: "not", And: "and", Or: "or", Implies: "implies"}
 
 
@@ -116,6 +125,10 @@ def build_plan(formula: Formula) -> tuple[PlanNode, tuple[Predicate, ...]]:
         if kind is not None:
             pointwise = all(child.pointwise for child in children)
             return PlanNode(kind, children, horizon=inner, pointwise=pointwise, reads=reads)
+        kind = _PAST_KINDS.get(type(node))
+        if kind is not None:  # a past window adds no horizon
+            return PlanNode(kind, children, node.start, node.end, horizon=inner,
+                            pointwise=False, reads=reads)
         kind = _TEMPORAL_KINDS.get(type(node))
         if kind is None:
             raise TypeError(f"unknown formula node {type(node).__name__}")
