@@ -46,6 +46,8 @@ from stljax.language.printing import to_string
 from stljax.language.regions import Polytope
 from stljax.language.regions import inside
 from stljax.language.regions import outside
+from stljax.monitoring.monitor import Monitor
+from stljax.monitoring.monitor import Verdicts
 from stljax.smooth.bound import smooth_error_bound
 from stljax.smooth.robustness import smooth_robustness
 from stljax.smooth.robustness import smooth_robustness_trace
@@ -66,6 +68,7 @@ __all__ = [
     "FormulaError",
     "Historically",
     "Implies",
+    "Monitor",
     "Not",
     "Once",
     "Or",
@@ -84,6 +87,7 @@ __all__ = [
     "UNTIL_CONVENTIONS",
     "Until",
     "VerificationResult",
+    "Verdicts",
     "always",
     "conj",
     "critical",

@@ -1,0 +1,490 @@
+"""The online monitor's compiled step: new samples in, the values that became final out.
+
+Streams run in step (every stream of a batch has the same number of samples), so the times a
+node has computed are shared and only the values are per stream: values live in ``(rows, B)``
+arrays, a row per time slot, and every loop over streams is the innermost one, over contiguous
+memory. One call takes a chunk of samples in passes of at most ``lead`` samples: the
+predicates of the pass, then every node (children first) computes the values its operands now
+allow, at most ``lead`` of them, so that no node runs further ahead of its parents than
+`stljax.monitoring.program` sized its ring for. After the last sample (``final``) passes go on
+without samples, and every window reads the identity of its min/max past the last sample, which
+is how the offline truncated semantics clips it.
+
+Each value is the offline kernels' to the bit (`stljax.kernels.evaluation`): the predicates
+``((s_0 a_0 + s_1 a_1) + ...) - b`` without fused multiply-add in XLA:CPU's float mode (FTZ and
+DAZ, set by the caller), NaN-propagating ``llvm.minimum``/``llvm.maximum`` (which order -0 below
++0) for every combination, over the same windows. A bounded window (G, F, O, H) is the van Herk /
+Gil-Werman algorithm streamed: for width ``w`` the child's times are cut into blocks of ``w``;
+when a block completes its suffix extremes are computed once, and the window at any time is the
+suffix extreme of one block combined with the running extreme of the next: O(1) per value
+whatever the width, no branch on the data, the child's identity standing for the times before
+the first sample (past windows) and after the last one (final). Until and since over a bounded
+window loop over it (O(b) per value); an unbounded past window keeps one running value (since:
+``s(t) = min(l(t), max(r(t), s(t-1)))``, strict ``max(r(t), min(l(t), s(t-1)))``).
+
+With ``explain`` every value carries its witness, ``time * P + occurrence`` of the predicate
+sample it equals up to sign (-1: a constant or a NaN decided), the first operand and the
+earliest time on ties (a zero's sign aside: ``-0`` counts below ``+0``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from stljax.kernels.intrinsics import maximum
+from stljax.kernels.intrinsics import minimum
+from stljax.monitoring.program import AUX
+from stljax.monitoring.program import COUNT
+from stljax.monitoring.program import END
+from stljax.monitoring.program import FIRST
+from stljax.monitoring.program import KIND
+from stljax.monitoring.program import POLARITY
+from stljax.monitoring.program import PRED
+from stljax.monitoring.program import RING
+from stljax.monitoring.program import RING_CAP
+from stljax.monitoring.program import START
+
+# Columns of the integer state ``(N, STATE)``, shared by the streams.
+READY, ABSORBED = range(2)
+STATE = 2
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+_inline = numba.njit(cache=True, inline="always", error_model="numpy")
+
+# Kind codes (`stljax.monitoring.program.KINDS`).
+_TRUE, _FALSE, _PRED, _NOT, _AND, _OR, _IMPLIES = 0, 1, 2, 3, 4, 5, 6
+_ALWAYS, _EVENTUALLY, _UNTIL, _RELEASE = 7, 8, 9, 10
+_ONCE, _HISTORICALLY, _SINCE, _TRIGGER = 11, 12, 13, 14
+
+
+@_inline
+def _op(x, y, is_min):
+    return minimum(x, y) if is_min else maximum(x, y)
+
+
+@_inline
+def _keeps(v, x):
+    """Whether ``v``, the min/max of ``x`` and another value, is ``x`` (for the witness)."""
+    return v == x and np.signbit(v) == np.signbit(x)
+
+
+@_inline
+def _slot(nodes, row, t):
+    return nodes[row, RING] + (t & (nodes[row, RING_CAP] - 1))
+
+
+@_jit
+def advance(nodes, children, channels, counts, weights, bounds, consts, strict, explain, lead,
+            samples, n0, unknown, final, vals, wits, aux, auxw, ints, out, out_wits):
+    """Advance the streams by one chunk of samples, or by the final passes.
+
+    Args:
+        nodes, children, channels, counts: the program's tables (int64).
+        weights: ``(P, K)``, bounds ``(P,)``, consts ``(2,)`` = (+inf, -inf): in the dtype.
+        strict: the strict until/since convention; explain: keep witnesses; lead: the most
+            values a node computes per pass (the program's).
+        samples: ``(B, k, n)`` new samples; with ``unknown`` only ``k`` counts: samples whose
+            predicate values are unknown (+1: each node's lower bound, -1: its upper bound).
+        n0: samples seen before this chunk; final: no more samples (``n0`` in all): finish.
+        vals, wits: ``(R, B)`` rings of values and witnesses; aux, auxw ``(A, B)`` window state;
+            ints ``(N, STATE)``: updated in place.
+        out, out_wits: ``(B, M)``: the root's new values (and witnesses), in time order.
+
+    Returns:
+        How many root values were produced (for every stream).
+    """
+    N = nodes.shape[0]
+    root = N - 1
+    m = 0
+    if final:
+        while ints[root, READY] < n0:
+            for row in range(N):
+                done = _node(row, n0, True, lead, nodes, children, consts, strict, explain,
+                             vals, wits, aux, auxw, ints)
+                if row == root:
+                    m = _emit(root, ints[root, READY] - done, done, m, nodes, explain, vals,
+                              wits, out, out_wits)
+        return m
+    k = samples.shape[1]
+    start = 0
+    while start < k:
+        stop = min(start + lead, k)
+        for row in range(N):
+            if nodes[row, KIND] <= _PRED:
+                _leaves(row, n0 + start, samples, start, stop, unknown, nodes, channels,
+                        counts, weights, bounds, consts, explain, vals, wits, ints)
+                done = stop - start
+            else:
+                done = _node(row, n0 + stop, False, lead, nodes, children, consts, strict,
+                             explain, vals, wits, aux, auxw, ints)
+            if row == root:
+                m = _emit(root, ints[root, READY] - done, done, m, nodes, explain, vals, wits,
+                          out, out_wits)
+        start = stop
+    return m
+
+
+@_inline
+def _emit(root, first, count, m, nodes, explain, vals, wits, out, out_wits):
+    B = vals.shape[1]
+    for t in range(first, first + count):
+        slot = _slot(nodes, root, t)
+        for s in range(B):
+            out[s, m] = vals[slot, s]
+            if explain:
+                out_wits[s, m] = wits[slot, s]
+        m += 1
+    return m
+
+
+@_inline
+def _leaves(row, tau0, samples, start, stop, unknown, nodes, channels, counts, weights, bounds,
+            consts, explain, vals, wits, ints):
+    kind = nodes[row, KIND]
+    B = vals.shape[1]
+    P = counts.shape[0]
+    p = nodes[row, PRED]
+    for i in range(start, stop):
+        tau = tau0 + i - start
+        slot = _slot(nodes, row, tau)
+        if kind == _TRUE or kind == _FALSE or unknown != 0:
+            if kind == _TRUE:
+                v = consts[0]
+            elif kind == _FALSE:
+                v = consts[1]
+            else:
+                v = consts[1] if unknown * nodes[row, POLARITY] > 0 else consts[0]
+            for s in range(B):
+                vals[slot, s] = v
+                if explain:
+                    wits[slot, s] = -1
+            continue
+        bound = bounds[p]
+        w0 = weights[p, 0]
+        c0 = channels[p, 0]
+        for s in range(B):
+            acc = samples[s, i, c0] * w0
+            for j in range(1, counts[p]):
+                acc = acc + samples[s, i, channels[p, j]] * weights[p, j]
+            v = acc - bound
+            vals[slot, s] = v
+            if explain:
+                wits[slot, s] = tau * P + p if v == v else -1
+    ints[row, READY] = tau0 + stop - start
+
+
+@_jit
+def _node(row, n, final, lead, nodes, children, consts, strict, explain, vals, wits, aux, auxw,
+          ints):
+    """Compute the values of node ``row`` that its operands allow, with ``n`` samples in
+    (``final``: no more to come), at most ``lead``. Returns how many."""
+    kind = nodes[row, KIND]
+    if kind <= _PRED:
+        return 0
+    t0 = ints[row, READY]
+    first = nodes[row, FIRST]
+    c0 = children[first]
+    a = nodes[row, START]
+    b = nodes[row, END]
+    if kind <= _IMPLIES:
+        hi = n
+        for j in range(nodes[row, COUNT]):
+            hi = min(hi, ints[children[first + j], READY])
+    elif kind == _ALWAYS or kind == _EVENTUALLY:
+        hi = n if final and ints[c0, READY] >= n else ints[c0, READY] - b
+    elif kind == _ONCE or kind == _HISTORICALLY:
+        hi = min(n, ints[c0, READY] + a)
+    elif kind == _UNTIL or kind == _RELEASE:
+        ready = min(ints[c0, READY], ints[children[first + 1], READY])
+        hi = n if final and ready >= n else ready - b
+    else:
+        hi = min(n, ints[c0, READY], ints[children[first + 1], READY] + a)
+    t1 = min(hi, t0 + lead)
+    if t1 <= t0:
+        return 0
+    if kind <= _IMPLIES:
+        _boolean(row, kind, t0, t1, first, nodes, children, explain, vals, wits)
+    elif kind <= _EVENTUALLY or kind <= _HISTORICALLY and kind >= _ONCE:
+        is_min = kind == _ALWAYS or kind == _HISTORICALLY
+        past = kind >= _ONCE
+        if b < 0:
+            _running(row, c0, t0, t1, a, is_min, consts, nodes, explain, vals, wits, aux, auxw)
+        else:
+            _blocks(row, c0, t0, t1, a, b, past, n if final else -1, is_min, consts, nodes,
+                    explain, vals, wits, aux, auxw, ints)
+    elif kind == _UNTIL or kind == _RELEASE:
+        _until(row, c0, children[first + 1], t0, t1, a, b, n if final else -1,
+               kind == _RELEASE, strict, consts, nodes, explain, vals, wits)
+    else:
+        _since(row, c0, children[first + 1], t0, t1, a, b, kind == _TRIGGER, strict, consts,
+               nodes, explain, vals, wits, aux, auxw)
+    ints[row, READY] = t1
+    return t1 - t0
+
+
+@_inline
+def _boolean(row, kind, t0, t1, first, nodes, children, explain, vals, wits):
+    B = vals.shape[1]
+    count = nodes[row, COUNT]
+    c0 = children[first]
+    for t in range(t0, t1):
+        out = _slot(nodes, row, t)
+        s0 = _slot(nodes, c0, t)
+        if kind == _NOT:
+            for s in range(B):
+                vals[out, s] = -vals[s0, s]
+                if explain:
+                    wits[out, s] = wits[s0, s]
+        elif kind == _IMPLIES:
+            s1 = _slot(nodes, children[first + 1], t)
+            for s in range(B):
+                x = -vals[s0, s]
+                v = maximum(x, vals[s1, s])
+                vals[out, s] = v
+                if explain:
+                    wits[out, s] = -1 if v != v else (wits[s0, s] if _keeps(v, x) else
+                                                      wits[s1, s])
+        else:
+            is_min = kind == _AND
+            for s in range(B):
+                vals[out, s] = vals[s0, s]
+                if explain:
+                    wits[out, s] = wits[s0, s]
+            for j in range(1, count):
+                sj = _slot(nodes, children[first + j], t)
+                for s in range(B):
+                    x = vals[out, s]
+                    v = _op(x, vals[sj, s], is_min)
+                    vals[out, s] = v
+                    if explain and not _keeps(v, x):
+                        wits[out, s] = wits[sj, s]
+            if explain:
+                for s in range(B):
+                    if vals[out, s] != vals[out, s]:
+                        wits[out, s] = -1
+
+
+@_inline
+def _running(row, c0, t0, t1, a, is_min, consts, nodes, explain, vals, wits, aux, auxw):
+    """Unbounded once/historically: the running extreme of the child up to ``t - a``."""
+    B = vals.shape[1]
+    r = nodes[row, AUX]
+    for t in range(t0, t1):
+        out = _slot(nodes, row, t)
+        if t < a:
+            for s in range(B):
+                vals[out, s] = consts[0] if is_min else consts[1]
+                if explain:
+                    wits[out, s] = -1
+            continue
+        src = _slot(nodes, c0, t - a)
+        for s in range(B):
+            x = vals[src, s]
+            if t == a:
+                v = x
+                wv = wits[src, s] if explain else -1
+            else:
+                old = aux[r, s]
+                v = _op(old, x, is_min)
+                wv = (auxw[r, s] if _keeps(v, old) else wits[src, s]) if explain else -1
+            if v != v:
+                wv = -1
+            aux[r, s] = v
+            vals[out, s] = v
+            if explain:
+                auxw[r, s] = wv
+                wits[out, s] = wv
+
+
+@_inline
+def _blocks(row, c0, t0, t1, a, b, past, end, is_min, consts, nodes, explain, vals, wits, aux,
+            auxw, ints):
+    """A bounded window, van Herk / Gil-Werman streamed (module doc). The window of time ``t``
+    ends at ``H = t + b`` (future) or ``t - a`` (past) and has width ``w = b - a + 1``; times
+    are shifted by ``b`` for a past window so that the blocks start at 0."""
+    B = vals.shape[1]
+    w = b - a + 1
+    shift = b if past else 0
+    base = nodes[row, AUX]  # rows base..base+w-1: suffix extremes; base+w: the running one
+    running = base + w
+    ident = consts[0] if is_min else consts[1]
+    for t in range(t0, t1):
+        hi = (t - a if past else t + b) + shift  # in shifted time
+        for v_time in range(ints[row, ABSORBED], hi + 1):
+            u = v_time - shift
+            j = v_time % w
+            valid = u >= 0 and (end < 0 or u < end)
+            src = _slot(nodes, c0, u) if valid else 0
+            for s in range(B):
+                x = vals[src, s] if valid else ident
+                if j == 0:
+                    aux[running, s] = x
+                    if explain:
+                        auxw[running, s] = wits[src, s] if valid else -1
+                else:
+                    old = aux[running, s]
+                    v = _op(old, x, is_min)
+                    aux[running, s] = v
+                    if explain and not _keeps(v, old):
+                        auxw[running, s] = wits[src, s] if valid else -1
+            if j == w - 1:  # a block completes: its suffix extremes, latest first
+                for i in range(w - 1, -1, -1):
+                    ui = u - (w - 1 - i)
+                    ok = ui >= 0 and (end < 0 or ui < end)
+                    si = _slot(nodes, c0, ui) if ok else 0
+                    for s in range(B):
+                        x = vals[si, s] if ok else ident
+                        if i == w - 1:
+                            aux[base + i, s] = x
+                            if explain:
+                                auxw[base + i, s] = wits[si, s] if ok else -1
+                        else:
+                            later = aux[base + i + 1, s]
+                            v = _op(x, later, is_min)
+                            aux[base + i, s] = v
+                            if explain:
+                                auxw[base + i, s] = ((wits[si, s] if ok else -1)
+                                                     if _keeps(v, x) else auxw[base + i + 1, s])
+        ints[row, ABSORBED] = max(ints[row, ABSORBED], hi + 1)
+        lo = hi - w + 1
+        out = _slot(nodes, row, t)
+        j = lo % w
+        for s in range(B):
+            if j == 0:
+                v = aux[base, s]
+                wv = auxw[base, s] if explain else -1
+            else:
+                x = aux[base + j, s]
+                v = _op(x, aux[running, s], is_min)
+                wv = (auxw[base + j, s] if _keeps(v, x) else auxw[running, s]) if explain \
+                    else -1
+            vals[out, s] = v
+            if explain:
+                wits[out, s] = -1 if v != v else wv
+
+
+@_inline
+def _until(row, c0, c1, t0, t1, a, b, end, dual, strict, consts, nodes, explain, vals, wits):
+    """Until (release: ``dual``): the max over ``t' in [t+a, t+b]`` (clipped at ``end``) of
+    min(right(t'), min of left over [t, t'] (strict: [t, t'-1]))."""
+    B = vals.shape[1]
+    is_min = not dual
+    for t in range(t0, t1):
+        hi = t + b if end < 0 else min(t + b, end - 1)
+        out = _slot(nodes, row, t)
+        for s in range(B):
+            best = consts[1] if not dual else consts[0]
+            held = consts[0] if not dual else consts[1]
+            wb = -1
+            wh = -1
+            for u in range(t, hi + 1):
+                sl = _slot(nodes, c0, u)
+                if not strict:
+                    x = vals[sl, s]
+                    v = _op(held, x, is_min)
+                    if explain and not _keeps(v, held):
+                        wh = wits[sl, s]
+                    held = v
+                if u >= t + a:
+                    sr = _slot(nodes, c1, u)
+                    r = vals[sr, s]
+                    x = _op(r, held, is_min)
+                    v = _op(best, x, not is_min)
+                    if explain and not _keeps(v, best):
+                        wb = wits[sr, s] if _keeps(x, r) else wh
+                    best = v
+                if strict and u < hi:
+                    x = vals[sl, s]
+                    v = _op(held, x, is_min)
+                    if explain and not _keeps(v, held):
+                        wh = wits[sl, s]
+                    held = v
+            vals[out, s] = best
+            if explain:
+                wits[out, s] = -1 if best != best else wb
+
+
+@_inline
+def _since(row, c0, c1, t0, t1, a, b, dual, strict, consts, nodes, explain, vals, wits, aux,
+           auxw):
+    """Since (trigger: ``dual``): the max over ``t' in [t-b, t-a]``, ``t' >= 0``, of
+    min(right(t'), min of left over [t', t] (strict: [t'+1, t])); unbounded (``b < 0``) with
+    the running since advanced to ``t - a``."""
+    B = vals.shape[1]
+    is_min = not dual
+    empty = consts[1] if not dual else consts[0]
+    r_row = nodes[row, AUX]
+    for t in range(t0, t1):
+        out = _slot(nodes, row, t)
+        if t < a:
+            for s in range(B):
+                vals[out, s] = empty
+                if explain:
+                    wits[out, s] = -1
+            continue
+        if b < 0:
+            u = t - a
+            sl = _slot(nodes, c0, u)
+            sr = _slot(nodes, c1, u)
+            for s in range(B):
+                left, right = vals[sl, s], vals[sr, s]
+                wl = wits[sl, s] if explain else -1
+                wr = wits[sr, s] if explain else -1
+                previous = empty if u == 0 else aux[r_row, s]
+                wp = -1 if u == 0 or not explain else auxw[r_row, s]
+                if strict:  # max(r, min(l, previous))
+                    x = _op(left, previous, is_min)
+                    wx = wl if _keeps(x, left) else wp
+                    state = _op(right, x, not is_min)
+                    ws = wr if _keeps(state, right) else wx
+                else:  # min(l, max(r, previous))
+                    x = _op(right, previous, not is_min)
+                    wx = wr if _keeps(x, right) else wp
+                    state = _op(left, x, is_min)
+                    ws = wl if _keeps(state, left) else wx
+                aux[r_row, s] = state
+                v, wv = state, ws
+                for q in range(t, (u + 1 if strict else u) - 1, -1):
+                    sq = _slot(nodes, c0, q)
+                    y = vals[sq, s]
+                    z = _op(v, y, is_min)
+                    if explain and not _keeps(z, v):
+                        wv = wits[sq, s]
+                    v = z
+                vals[out, s] = v
+                if explain:
+                    auxw[r_row, s] = -1 if state != state else ws
+                    wits[out, s] = -1 if v != v else wv
+            continue
+        lo = max(t - b, 0)
+        for s in range(B):
+            best = empty
+            held = consts[0] if not dual else consts[1]
+            wb = -1
+            wh = -1
+            for u in range(t, lo - 1, -1):
+                sl = _slot(nodes, c0, u)
+                if not strict:
+                    x = vals[sl, s]
+                    v = _op(held, x, is_min)
+                    if explain and not _keeps(v, held):
+                        wh = wits[sl, s]
+                    held = v
+                if u <= t - a:
+                    sr = _slot(nodes, c1, u)
+                    r = vals[sr, s]
+                    x = _op(r, held, is_min)
+                    v = _op(x, best, not is_min)  # the earliest t' on ties
+                    if explain and _keeps(v, x):
+                        wb = wits[sr, s] if _keeps(x, r) else wh
+                    best = v
+                if strict and u > lo:
+                    x = vals[sl, s]
+                    v = _op(held, x, is_min)
+                    if explain and not _keeps(v, held):
+                        wh = wits[sl, s]
+                    held = v
+            vals[out, s] = best
+            if explain:
+                wits[out, s] = -1 if best != best else wb
