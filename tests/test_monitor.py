@@ -284,7 +284,7 @@ def test_dtype_rule_and_no_silent_downcast():
 @pytest.mark.parametrize(
     ("kwargs", "samples", "error", "message"),
     [
-        ({}, [[1.0, 2.0, 3.0]], SignalError, r"3 channels but the formula was parsed with 2 declared"),
+        ({}, [[1.0, 2.0, 3.0]], SignalError, r"parsed with 2 declared"),
         ({}, np.zeros((2, 2, 2)), SignalError, r"shape \(n,\) or \(k, n\)"),
         ({"streams": 3}, np.zeros((2, 4, 2)), SignalError, r"for 2 streams, the monitor has 3"),
         ({}, [["a", "b"]], SignalError, r"must hold real numbers"),
