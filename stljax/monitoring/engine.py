@@ -45,12 +45,13 @@ from stljax.monitoring.program import RING
 from stljax.monitoring.program import RING_CAP
 from stljax.monitoring.program import START
 
-# Columns of the integer state ``(N, STATE)``, shared by the streams.
-READY, ABSORBED = range(2)
-STATE = 2
+# Columns of the integer state ``(N, STATE)``, shared by the streams: the next time to
+# compute; the next (shifted) time a window takes, and that of an until/since's gap window.
+READY, ABSORBED, ABSORBED_GAP = range(3)
+STATE = 3
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-_inline = numba.njit(cache=True, inline="always", error_model="numpy")
+_inline = numba.njit(cache=True, error_model="numpy")  # LLVM inlines them: numba-level inlining compiles slowly
 
 # Kind codes (`stljax.monitoring.program.KINDS`).
 _TRUE, _FALSE, _PRED, _NOT, _AND, _OR, _IMPLIES = 0, 1, 2, 3, 4, 5, 6
@@ -97,27 +98,29 @@ def advance(nodes, children, channels, counts, weights, bounds, consts, strict, 
     N = nodes.shape[0]
     root = N - 1
     m = 0
-    if final:
-        while ints[root, READY] < n0:
-            for row in range(N):
-                done = _node(row, n0, True, lead, nodes, children, consts, strict, explain,
-                             vals, wits, aux, auxw, ints)
-                if row == root:
-                    m = _emit(root, ints[root, READY] - done, done, m, nodes, explain, vals,
-                              wits, out, out_wits)
-        return m
     k = samples.shape[1]
     start = 0
-    while start < k:
-        stop = min(start + lead, k)
+    while True:  # one pass per `lead` samples, or per final round
+        if final:
+            if ints[root, READY] >= n0:
+                break
+            stop = start
+            n = n0
+        else:
+            if start >= k:
+                break
+            stop = min(start + lead, k)
+            n = n0 + stop
         for row in range(N):
             if nodes[row, KIND] <= _PRED:
-                _leaves(row, n0 + start, samples, start, stop, unknown, nodes, channels,
-                        counts, weights, bounds, consts, explain, vals, wits, ints)
-                done = stop - start
+                done = 0
+                if not final:
+                    _leaves(row, n0 + start, samples, start, stop, unknown, nodes, channels,
+                            counts, weights, bounds, consts, explain, vals, wits, ints)
+                    done = stop - start
             else:
-                done = _node(row, n0 + stop, False, lead, nodes, children, consts, strict,
-                             explain, vals, wits, aux, auxw, ints)
+                done = _node(row, n, final, lead, nodes, children, consts, strict, explain,
+                             vals, wits, aux, auxw, ints)
             if row == root:
                 m = _emit(root, ints[root, READY] - done, done, m, nodes, explain, vals, wits,
                           out, out_wits)
@@ -125,7 +128,7 @@ def advance(nodes, children, channels, counts, weights, bounds, consts, strict, 
     return m
 
 
-@_inline
+@_jit
 def _emit(root, first, count, m, nodes, explain, vals, wits, out, out_wits):
     B = vals.shape[1]
     for t in range(first, first + count):
@@ -138,7 +141,7 @@ def _emit(root, first, count, m, nodes, explain, vals, wits, out, out_wits):
     return m
 
 
-@_inline
+@_jit
 def _leaves(row, tau0, samples, start, stop, unknown, nodes, channels, counts, weights, bounds,
             consts, explain, vals, wits, ints):
     kind = nodes[row, KIND]
@@ -214,16 +217,21 @@ def _node(row, n, final, lead, nodes, children, consts, strict, explain, vals, w
             _blocks(row, c0, t0, t1, a, b, past, n if final else -1, is_min, consts, nodes,
                     explain, vals, wits, aux, auxw, ints)
     elif kind == _UNTIL or kind == _RELEASE:
-        _until(row, c0, children[first + 1], t0, t1, a, b, n if final else -1,
-               kind == _RELEASE, strict, consts, nodes, explain, vals, wits)
+        _binary_blocks(row, c0, children[first + 1], t0, t1, a, b, False, n if final else -1,
+                       kind == _RELEASE, strict, consts, nodes, explain, vals, wits, aux, auxw,
+                       ints)
+    elif b >= 0:
+        _binary_blocks(row, c0, children[first + 1], t0, t1, a, b, True, -1,
+                       kind == _TRIGGER, strict, consts, nodes, explain, vals, wits, aux, auxw,
+                       ints)
     else:
-        _since(row, c0, children[first + 1], t0, t1, a, b, kind == _TRIGGER, strict, consts,
+        _since(row, c0, children[first + 1], t0, t1, a, kind == _TRIGGER, strict, consts,
                nodes, explain, vals, wits, aux, auxw)
     ints[row, READY] = t1
     return t1 - t0
 
 
-@_inline
+@_jit
 def _boolean(row, kind, t0, t1, first, nodes, children, explain, vals, wits):
     B = vals.shape[1]
     count = nodes[row, COUNT]
@@ -265,7 +273,7 @@ def _boolean(row, kind, t0, t1, first, nodes, children, explain, vals, wits):
                         wits[out, s] = -1
 
 
-@_inline
+@_jit
 def _running(row, c0, t0, t1, a, is_min, consts, nodes, explain, vals, wits, aux, auxw):
     """Unbounded once/historically: the running extreme of the child up to ``t - a``."""
     B = vals.shape[1]
@@ -298,119 +306,257 @@ def _running(row, c0, t0, t1, a, is_min, consts, nodes, explain, vals, wits, aux
 
 
 @_inline
+def _valid(u, end):
+    return u >= 0 and (end < 0 or u < end)
+
+
+@_jit
+def _absorb(c0, hi, w, shift, end, is_min, base, row, col, consts, nodes, explain, vals, wits,
+            aux, auxw, ints):
+    """Take the child's values up to shifted time ``hi`` into a window's blocks of ``w`` (rows
+    ``base..base+w-1``: the last complete block's suffix extremes; ``base+w``: the running
+    extreme of the current block); ``ints[row, col]``: the next shifted time to take. The
+    child's identity stands for times before 0 and from ``end`` on (``end < 0``: none)."""
+    B = vals.shape[1]
+    ident = consts[0] if is_min else consts[1]
+    running = base + w
+    for v_time in range(ints[row, col], hi + 1):
+        u = v_time - shift
+        j = v_time % w
+        ok = _valid(u, end)
+        src = _slot(nodes, c0, u) if ok else 0
+        for s in range(B):
+            x = vals[src, s] if ok else ident
+            if j == 0:
+                aux[running, s] = x
+                if explain:
+                    auxw[running, s] = wits[src, s] if ok else -1
+            else:
+                old = aux[running, s]
+                v = _op(old, x, is_min)
+                aux[running, s] = v
+                if explain and not _keeps(v, old):
+                    auxw[running, s] = wits[src, s] if ok else -1
+        if j == w - 1:  # a block completes: its suffix extremes, latest first
+            for i in range(w - 1, -1, -1):
+                ui = u - (w - 1 - i)
+                ok = _valid(ui, end)
+                si = _slot(nodes, c0, ui) if ok else 0
+                for s in range(B):
+                    x = vals[si, s] if ok else ident
+                    if i == w - 1:
+                        aux[base + i, s] = x
+                        if explain:
+                            auxw[base + i, s] = wits[si, s] if ok else -1
+                    else:
+                        later = aux[base + i + 1, s]
+                        v = _op(x, later, is_min)
+                        aux[base + i, s] = v
+                        if explain:
+                            auxw[base + i, s] = ((wits[si, s] if ok else -1)
+                                                 if _keeps(v, x) else auxw[base + i + 1, s])
+    ints[row, col] = max(ints[row, col], hi + 1)
+
+
+@_inline
+def _query(s, lo, w, base, is_min, explain, aux, auxw):
+    """The extreme over the shifted times ``lo..lo+w-1`` (all taken): one block's suffix
+    extreme, with the next block's running one unless ``lo`` starts a block."""
+    j = lo % w
+    if j == 0:
+        return aux[base, s], (auxw[base, s] if explain else -1)
+    x = aux[base + j, s]
+    v = _op(x, aux[base + w, s], is_min)
+    wv = (auxw[base + j, s] if _keeps(v, x) else auxw[base + w, s]) if explain else -1
+    return v, wv
+
+
+@_jit
 def _blocks(row, c0, t0, t1, a, b, past, end, is_min, consts, nodes, explain, vals, wits, aux,
             auxw, ints):
-    """A bounded window, van Herk / Gil-Werman streamed (module doc). The window of time ``t``
-    ends at ``H = t + b`` (future) or ``t - a`` (past) and has width ``w = b - a + 1``; times
-    are shifted by ``b`` for a past window so that the blocks start at 0."""
+    """A bounded window (module doc): the window of time ``t`` ends at ``t + b`` (future) or
+    ``t - a`` (past) and has width ``w = b - a + 1``; a past window's times are shifted by
+    ``b`` so that its blocks start at 0."""
     B = vals.shape[1]
     w = b - a + 1
     shift = b if past else 0
-    base = nodes[row, AUX]  # rows base..base+w-1: suffix extremes; base+w: the running one
-    running = base + w
-    ident = consts[0] if is_min else consts[1]
+    base = nodes[row, AUX]
     for t in range(t0, t1):
-        hi = (t - a if past else t + b) + shift  # in shifted time
-        for v_time in range(ints[row, ABSORBED], hi + 1):
-            u = v_time - shift
-            j = v_time % w
-            valid = u >= 0 and (end < 0 or u < end)
-            src = _slot(nodes, c0, u) if valid else 0
-            for s in range(B):
-                x = vals[src, s] if valid else ident
-                if j == 0:
-                    aux[running, s] = x
-                    if explain:
-                        auxw[running, s] = wits[src, s] if valid else -1
-                else:
-                    old = aux[running, s]
-                    v = _op(old, x, is_min)
-                    aux[running, s] = v
-                    if explain and not _keeps(v, old):
-                        auxw[running, s] = wits[src, s] if valid else -1
-            if j == w - 1:  # a block completes: its suffix extremes, latest first
-                for i in range(w - 1, -1, -1):
-                    ui = u - (w - 1 - i)
-                    ok = ui >= 0 and (end < 0 or ui < end)
-                    si = _slot(nodes, c0, ui) if ok else 0
-                    for s in range(B):
-                        x = vals[si, s] if ok else ident
-                        if i == w - 1:
-                            aux[base + i, s] = x
-                            if explain:
-                                auxw[base + i, s] = wits[si, s] if ok else -1
-                        else:
-                            later = aux[base + i + 1, s]
-                            v = _op(x, later, is_min)
-                            aux[base + i, s] = v
-                            if explain:
-                                auxw[base + i, s] = ((wits[si, s] if ok else -1)
-                                                     if _keeps(v, x) else auxw[base + i + 1, s])
-        ints[row, ABSORBED] = max(ints[row, ABSORBED], hi + 1)
-        lo = hi - w + 1
+        hi = (t - a if past else t + b) + shift
+        _absorb(c0, hi, w, shift, end, is_min, base, row, ABSORBED, consts, nodes, explain,
+                vals, wits, aux, auxw, ints)
         out = _slot(nodes, row, t)
-        j = lo % w
         for s in range(B):
-            if j == 0:
-                v = aux[base, s]
-                wv = auxw[base, s] if explain else -1
-            else:
-                x = aux[base + j, s]
-                v = _op(x, aux[running, s], is_min)
-                wv = (auxw[base + j, s] if _keeps(v, x) else auxw[running, s]) if explain \
-                    else -1
+            v, wv = _query(s, hi - w + 1, w, base, is_min, explain, aux, auxw)
             vals[out, s] = v
             if explain:
                 wits[out, s] = -1 if v != v else wv
 
 
 @_inline
-def _until(row, c0, c1, t0, t1, a, b, end, dual, strict, consts, nodes, explain, vals, wits):
-    """Until (release: ``dual``): the max over ``t' in [t+a, t+b]`` (clipped at ``end``) of
-    min(right(t'), min of left over [t, t'] (strict: [t, t'-1]))."""
-    B = vals.shape[1]
-    is_min = not dual
-    for t in range(t0, t1):
-        hi = t + b if end < 0 else min(t + b, end - 1)
-        out = _slot(nodes, row, t)
-        for s in range(B):
-            best = consts[1] if not dual else consts[0]
-            held = consts[0] if not dual else consts[1]
-            wb = -1
-            wh = -1
-            for u in range(t, hi + 1):
-                sl = _slot(nodes, c0, u)
-                if not strict:
-                    x = vals[sl, s]
-                    v = _op(held, x, is_min)
-                    if explain and not _keeps(v, held):
-                        wh = wits[sl, s]
-                    held = v
-                if u >= t + a:
-                    sr = _slot(nodes, c1, u)
-                    r = vals[sr, s]
-                    x = _op(r, held, is_min)
-                    v = _op(best, x, not is_min)
-                    if explain and not _keeps(v, best):
-                        wb = wits[sr, s] if _keeps(x, r) else wh
-                    best = v
-                if strict and u < hi:
-                    x = vals[sl, s]
-                    v = _op(held, x, is_min)
-                    if explain and not _keeps(v, held):
-                        wh = wits[sl, s]
-                    held = v
-            vals[out, s] = best
-            if explain:
-                wits[out, s] = -1 if best != best else wb
+def _pair(left, wl, right, wr, strict, dual):
+    """The element of until/since at one time: (held, value) = (l, min(r, l)) (strict: r;
+    release/trigger: max)."""
+    if strict:
+        return left, wl, right, wr
+    v = _op(right, left, not dual)
+    return left, wl, v, (wr if _keeps(v, right) else wl)
 
 
 @_inline
-def _since(row, c0, c1, t0, t1, a, b, dual, strict, consts, nodes, explain, vals, wits, aux,
-           auxw):
-    """Since (trigger: ``dual``): the max over ``t' in [t-b, t-a]``, ``t' >= 0``, of
-    min(right(t'), min of left over [t', t] (strict: [t'+1, t])); unbounded (``b < 0``) with
-    the running since advanced to ``t - a``."""
+def _then(hA, whA, vA, wvA, hB, whB, vB, wvB, dual):
+    """Until's composition of an earlier segment A and a later one B: held ``min(hA, hB)``,
+    value ``max(vA, min(hA, vB))`` (release: min and max swapped)."""
+    held = _op(hA, hB, not dual)
+    wh = whA if _keeps(held, hA) else whB
+    x = _op(hA, vB, not dual)
+    wx = wvB if _keeps(x, vB) else whA
+    value = _op(vA, x, dual)
+    return held, wh, value, (wvA if _keeps(value, vA) else wx)
+
+
+@_inline
+def _after(hA, whA, vA, wvA, hB, whB, vB, wvB, dual):
+    """Since's composition of an earlier segment A and a later one B: held ``min(hA, hB)``,
+    value ``max(vB, min(hB, vA))`` (trigger: min and max swapped); A wins ties (earliest)."""
+    held = _op(hA, hB, not dual)
+    wh = whA if _keeps(held, hA) else whB
+    x = _op(vA, hB, not dual)
+    wx = wvA if _keeps(x, vA) else whB
+    value = _op(x, vB, dual)
+    return held, wh, value, (wx if _keeps(value, x) else wvB)
+
+
+@_jit
+def _absorb_pair(c0, c1, hi, w, shift, end, dual, strict, since, base, row, col, consts, nodes,
+                 explain, vals, wits, aux, auxw, ints):
+    """`_absorb` for the (held, value) elements of until/since: rows ``base..base+w-1`` and
+    ``base+w+1..base+2w`` the suffix compositions of the last complete block, ``base+w`` and
+    ``base+2w+1`` the running composition of the current one."""
+    B = vals.shape[1]
+    h_ident = consts[0] if not dual else consts[1]
+    v_ident = consts[1] if not dual else consts[0]
+    hr = base + w
+    vbase = base + w + 1
+    vr = vbase + w
+    for v_time in range(ints[row, col], hi + 1):
+        u = v_time - shift
+        j = v_time % w
+        ok = _valid(u, end)
+        sl = _slot(nodes, c0, u) if ok else 0
+        sr = _slot(nodes, c1, u) if ok else 0
+        for s in range(B):
+            if ok:
+                h, wh, v, wv = _pair(vals[sl, s], wits[sl, s] if explain else -1, vals[sr, s],
+                                     wits[sr, s] if explain else -1, strict, dual)
+            else:
+                h, wh, v, wv = h_ident, -1, v_ident, -1
+            if j != 0:
+                if since:
+                    h, wh, v, wv = _after(aux[hr, s], auxw[hr, s] if explain else -1,
+                                          aux[vr, s], auxw[vr, s] if explain else -1,
+                                          h, wh, v, wv, dual)
+                else:
+                    h, wh, v, wv = _then(aux[hr, s], auxw[hr, s] if explain else -1,
+                                         aux[vr, s], auxw[vr, s] if explain else -1,
+                                         h, wh, v, wv, dual)
+            aux[hr, s] = h
+            aux[vr, s] = v
+            if explain:
+                auxw[hr, s] = wh
+                auxw[vr, s] = wv
+        if j == w - 1:  # a block completes: its suffix compositions, latest first
+            for i in range(w - 1, -1, -1):
+                ui = u - (w - 1 - i)
+                ok = _valid(ui, end)
+                sl = _slot(nodes, c0, ui) if ok else 0
+                sr = _slot(nodes, c1, ui) if ok else 0
+                for s in range(B):
+                    if ok:
+                        h, wh, v, wv = _pair(vals[sl, s], wits[sl, s] if explain else -1,
+                                             vals[sr, s], wits[sr, s] if explain else -1,
+                                             strict, dual)
+                    else:
+                        h, wh, v, wv = h_ident, -1, v_ident, -1
+                    if i != w - 1:
+                        lh, lwh = aux[base + i + 1, s], auxw[base + i + 1, s] if explain else -1
+                        lv, lwv = aux[vbase + i + 1, s], auxw[vbase + i + 1, s] if explain \
+                            else -1
+                        if since:
+                            h, wh, v, wv = _after(h, wh, v, wv, lh, lwh, lv, lwv, dual)
+                        else:
+                            h, wh, v, wv = _then(h, wh, v, wv, lh, lwh, lv, lwv, dual)
+                    aux[base + i, s] = h
+                    aux[vbase + i, s] = v
+                    if explain:
+                        auxw[base + i, s] = wh
+                        auxw[vbase + i, s] = wv
+    ints[row, col] = max(ints[row, col], hi + 1)
+
+
+@_inline
+def _query_pair(s, lo, w, base, dual, since, explain, aux, auxw):
+    """The value of the composition over the shifted times ``lo..lo+w-1`` (all taken)."""
+    j = lo % w
+    vbase = base + w + 1
+    if j == 0:
+        return aux[vbase, s], (auxw[vbase, s] if explain else -1)
+    hA, whA = aux[base + j, s], auxw[base + j, s] if explain else -1
+    vA, wvA = aux[vbase + j, s], auxw[vbase + j, s] if explain else -1
+    hB, whB = aux[base + w, s], auxw[base + w, s] if explain else -1
+    vB, wvB = aux[vbase + w, s], auxw[vbase + w, s] if explain else -1
+    if since:
+        h, wh, v, wv = _after(hA, whA, vA, wvA, hB, whB, vB, wvB, dual)
+    else:
+        h, wh, v, wv = _then(hA, whA, vA, wvA, hB, whB, vB, wvB, dual)
+    return v, wv
+
+
+@_jit
+def _binary_blocks(row, c0, c1, t0, t1, a, b, since, end, dual, strict, consts, nodes,
+                   explain, vals, wits, aux, auxw, ints):
+    """Bounded until/release (``since``: since/trigger), O(1) per value: the composition of
+    the (held, value) elements over the window (blocks as for `_blocks`), combined with the
+    left operand's extreme over the ``a`` steps between ``t`` and the window (until: ``[t,
+    t+a-1]``; since: ``[t-a+1, t]``), a window of its own (rows after the pair's)."""
+    B = vals.shape[1]
+    w = b - a + 1
+    shift = b if since else 0
+    base = nodes[row, AUX]
+    gap = base + 2 * w + 2  # the left operand's window of width a
+    empty = consts[1] if not dual else consts[0]
+    for t in range(t0, t1):
+        out = _slot(nodes, row, t)
+        if (since and t < a) or (not since and end >= 0 and t + a >= end):
+            for s in range(B):  # an empty window reads nothing
+                vals[out, s] = empty
+                if explain:
+                    wits[out, s] = -1
+            continue
+        hi = (t - a if since else t + b) + shift
+        _absorb_pair(c0, c1, hi, w, shift, end, dual, strict, since, base, row, ABSORBED,
+                     consts, nodes, explain, vals, wits, aux, auxw, ints)
+        if a > 0:
+            g_hi = t if since else t + a - 1
+            g_shift = a - 1 if since else 0
+            _absorb(c0, g_hi + g_shift, a, g_shift, end, not dual, gap, row, ABSORBED_GAP,
+                    consts, nodes, explain, vals, wits, aux, auxw, ints)
+        for s in range(B):
+            v, wv = _query_pair(s, hi - w + 1, w, base, dual, since, explain, aux, auxw)
+            if a > 0:
+                g, wg = _query(s, g_hi + g_shift - a + 1, a, gap, not dual, explain, aux, auxw)
+                x = _op(g, v, not dual)
+                wv = wv if _keeps(x, v) else wg
+                v = x
+            vals[out, s] = v
+            if explain:
+                wits[out, s] = -1 if v != v else wv
+
+
+@_jit
+def _since(row, c0, c1, t0, t1, a, dual, strict, consts, nodes, explain, vals, wits, aux, auxw):
+    """Unbounded since (trigger: ``dual``): ``min(min of left over (t-a, t] ([t-a, t] when not
+    strict), S(t-a))`` with the running since ``S`` advanced to ``t - a``."""
     B = vals.shape[1]
     is_min = not dual
     empty = consts[1] if not dual else consts[0]
@@ -423,68 +569,35 @@ def _since(row, c0, c1, t0, t1, a, b, dual, strict, consts, nodes, explain, vals
                 if explain:
                     wits[out, s] = -1
             continue
-        if b < 0:
-            u = t - a
-            sl = _slot(nodes, c0, u)
-            sr = _slot(nodes, c1, u)
-            for s in range(B):
-                left, right = vals[sl, s], vals[sr, s]
-                wl = wits[sl, s] if explain else -1
-                wr = wits[sr, s] if explain else -1
-                previous = empty if u == 0 else aux[r_row, s]
-                wp = -1 if u == 0 or not explain else auxw[r_row, s]
-                if strict:  # max(r, min(l, previous))
-                    x = _op(left, previous, is_min)
-                    wx = wl if _keeps(x, left) else wp
-                    state = _op(right, x, not is_min)
-                    ws = wr if _keeps(state, right) else wx
-                else:  # min(l, max(r, previous))
-                    x = _op(right, previous, not is_min)
-                    wx = wr if _keeps(x, right) else wp
-                    state = _op(left, x, is_min)
-                    ws = wl if _keeps(state, left) else wx
-                aux[r_row, s] = state
-                v, wv = state, ws
-                for q in range(t, (u + 1 if strict else u) - 1, -1):
-                    sq = _slot(nodes, c0, q)
-                    y = vals[sq, s]
-                    z = _op(v, y, is_min)
-                    if explain and not _keeps(z, v):
-                        wv = wits[sq, s]
-                    v = z
-                vals[out, s] = v
-                if explain:
-                    auxw[r_row, s] = -1 if state != state else ws
-                    wits[out, s] = -1 if v != v else wv
-            continue
-        lo = max(t - b, 0)
+        u = t - a
+        sl = _slot(nodes, c0, u)
+        sr = _slot(nodes, c1, u)
         for s in range(B):
-            best = empty
-            held = consts[0] if not dual else consts[1]
-            wb = -1
-            wh = -1
-            for u in range(t, lo - 1, -1):
-                sl = _slot(nodes, c0, u)
-                if not strict:
-                    x = vals[sl, s]
-                    v = _op(held, x, is_min)
-                    if explain and not _keeps(v, held):
-                        wh = wits[sl, s]
-                    held = v
-                if u <= t - a:
-                    sr = _slot(nodes, c1, u)
-                    r = vals[sr, s]
-                    x = _op(r, held, is_min)
-                    v = _op(x, best, not is_min)  # the earliest t' on ties
-                    if explain and _keeps(v, x):
-                        wb = wits[sr, s] if _keeps(x, r) else wh
-                    best = v
-                if strict and u > lo:
-                    x = vals[sl, s]
-                    v = _op(held, x, is_min)
-                    if explain and not _keeps(v, held):
-                        wh = wits[sl, s]
-                    held = v
-            vals[out, s] = best
+            left, right = vals[sl, s], vals[sr, s]
+            wl = wits[sl, s] if explain else -1
+            wr = wits[sr, s] if explain else -1
+            previous = empty if u == 0 else aux[r_row, s]
+            wp = -1 if u == 0 or not explain else auxw[r_row, s]
+            if strict:  # max(r, min(l, previous))
+                x = _op(left, previous, is_min)
+                wx = wl if _keeps(x, left) else wp
+                state = _op(right, x, not is_min)
+                ws = wr if _keeps(state, right) else wx
+            else:  # min(l, max(r, previous))
+                x = _op(right, previous, not is_min)
+                wx = wr if _keeps(x, right) else wp
+                state = _op(left, x, is_min)
+                ws = wl if _keeps(state, left) else wx
+            aux[r_row, s] = state
+            v, wv = state, ws
+            for q in range(t, (u + 1 if strict else u) - 1, -1):
+                sq = _slot(nodes, c0, q)
+                y = vals[sq, s]
+                z = _op(v, y, is_min)
+                if explain and not _keeps(z, v):
+                    wv = wits[sq, s]
+                v = z
+            vals[out, s] = v
             if explain:
-                wits[out, s] = -1 if best != best else wb
+                auxw[r_row, s] = -1 if state != state else ws
+                wits[out, s] = -1 if v != v else wv

@@ -19,10 +19,12 @@ clipped at the last sample.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from collections.abc import Mapping
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from stljax.dtypes import computation_dtype
@@ -43,6 +45,9 @@ from stljax.monitoring.program import compile_program
 
 _TIME_TOLERANCE = 1e-6  # of dt: how far a time stamp may be from its place on the grid
 _UNTIL = ("inclusive", "strict")
+#: The compiled `engine.advance` per dtype, called without the dispatcher's type resolution
+#: (a few microseconds of a one-sample update).
+_ENTRIES: dict[np.dtype, Callable] = {}
 _LEAD = 256  # values per node and pass for one stream (fleets: 16, their rings are B wide)
 
 
@@ -332,15 +337,20 @@ class Monitor:
                  out_wits: np.ndarray, unknown: int = 0) -> int:
         vals, wits, aux, auxw, ints, (weights, bounds, consts) = state
         prog = self.program
+        args = (prog.nodes, prog.children, prog.channels, prog.counts, weights, bounds, consts,
+                self.strict, self.explain, prog.lead, chunk, n0 if final else self._seen,
+                unknown, final, vals, wits, aux, auxw, ints, out, out_wits)
+        entry = _ENTRIES.get(chunk.dtype)
         before = flush_denormals()
         try:
-            return engine.advance(
-                prog.nodes, prog.children, prog.channels, prog.counts, weights, bounds, consts,
-                self.strict, self.explain, prog.lead, chunk, n0 if final else self._seen,
-                unknown, final, vals, wits, aux, auxw, ints, out, out_wits,
-            )
+            if entry is not None:
+                return entry(*args)
+            produced = engine.advance(*args)
         finally:
             restore_float_mode(before)
+        _ENTRIES[chunk.dtype] = engine.advance.overloads[tuple(numba.typeof(a) for a in args)
+                                                         ].entry_point
+        return produced
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The pending steps and their lower and upper robustness, from copies of the state

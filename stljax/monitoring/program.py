@@ -113,6 +113,9 @@ def compile_program(formula: Formula, lead: int = 256) -> Program:
         ring += cap
         if node.kind in _WINDOWS and node.end is not None:
             size = node.end - node.start + 2  # a block's suffix extremes, the running one
+        elif node.kind in ("until", "release", "since", "trigger") and node.end is not None:
+            # (held, value) suffix compositions and running ones, then the gap's window
+            size = 2 * (node.end - node.start + 2) + (node.start + 1 if node.start else 0)
         elif node.kind in _WINDOWS + ("since", "trigger") and node.end is None:
             size = 1  # the running value
         else:
