@@ -320,3 +320,12 @@ def test_bad_options():
         Monitor("x >= 0", signals=["x"], dt=-1)
     with pytest.raises(SignalError, match="time stamps need the monitor's dt"):
         Monitor("x >= 0", signals=["x"]).update([1.0], times=[0.0])
+
+
+def test_doctests_of_the_monitor_module():
+    import doctest
+
+    import stljax.monitoring.monitor
+
+    result = doctest.testmod(stljax.monitoring.monitor)
+    assert result.attempted and not result.failed

@@ -6,7 +6,7 @@
 ...                   dt=0.1)
 >>> done = monitor.update(np.array([[0.5, 1.0], [2.0, 0.0], [6.0, 0.0]]))
 >>> done.steps.tolist(), done.robustness.tolist()
-([0], [0.0])
+([0], [-1.0])
 >>> monitor.finish().steps.tolist()
 [1, 2]
 
