@@ -156,6 +156,8 @@ class Monitor:
         self._seen = 0
         self._finished = False
         self._state: tuple | None = None
+        self._accepted: np.dtype | None = None  # the input dtype the last chunk had
+        self._scratch: tuple[np.ndarray, np.ndarray] = (np.empty((0, 0)), np.empty((0, 0)))
 
     # -- what it is ------------------------------------------------------------------------
 
@@ -220,8 +222,10 @@ class Monitor:
             self._check_times(times, chunk.shape[1])
         state = self._allocate(chunk.dtype)
         k = chunk.shape[1]
-        out = np.empty((chunk.shape[0], k + 1), dtype=chunk.dtype)
-        out_wits = np.empty((chunk.shape[0], k + 1) if self.explain else (1, 1), np.int64)
+        out, out_wits = self._scratch
+        if k + 1 > out.shape[1]:
+            out = np.empty((chunk.shape[0], k + 1), dtype=chunk.dtype)
+            out_wits = np.empty((chunk.shape[0], k + 1) if self.explain else (1, 1), np.int64)
         m = self._advance(state, chunk, 0, False, out, out_wits)
         first = self.next_final_step - m
         self._seen += k
@@ -257,6 +261,18 @@ class Monitor:
 
     def _chunk(self, samples: np.ndarray | Sequence) -> np.ndarray:
         x = np.asarray(samples)
+        if x.dtype is self._accepted and x.ndim and x.shape[-1] == self._n_channels:
+            # the checks of the last chunk hold: only the rank is left to read
+            if self.streams is None and x.ndim <= 2:
+                x = x.reshape(1, -1, x.shape[-1])
+            elif self.streams is not None and x.shape[0] == self._batch and 2 <= x.ndim <= 3:
+                x = x.reshape(self._batch, -1, x.shape[-1])
+            else:
+                return self._checked_chunk(x, samples)
+            return np.ascontiguousarray(x, dtype=self._state[0].dtype)
+        return self._checked_chunk(x, samples)
+
+    def _checked_chunk(self, x: np.ndarray, samples: np.ndarray | Sequence) -> np.ndarray:
         one = self.streams is None
         if x.ndim == (1 if one else 2):
             x = x[None, None] if one else x[:, None]
@@ -282,13 +298,15 @@ class Monitor:
         dtype = self._dtype
         if dtype is None and self._state is not None:
             dtype = self._state[0].dtype
+            if data_dtype.itemsize > dtype.itemsize:  # never narrowed silently
+                raise SignalError(
+                    f"samples are {x.dtype} but the monitor computes in {dtype} (its first "
+                    f"samples'): pass dtype='float64' to the Monitor to keep float64"
+                )
         if dtype is None:
             dtype = data_dtype
-        elif data_dtype.itemsize > dtype.itemsize and x.dtype.kind == "f":
-            raise SignalError(
-                f"samples are {x.dtype} but the monitor computes in {dtype} (its first "
-                f"samples'): pass dtype='float64' to the Monitor to keep float64"
-            )
+        self._allocate(dtype)
+        self._accepted = x.dtype
         return np.ascontiguousarray(x, dtype=dtype)
 
     def _check_times(self, times: np.ndarray | Sequence, k: int) -> None:
@@ -331,6 +349,8 @@ class Monitor:
         tables = (prog.weights.astype(dtype), prog.bounds.astype(dtype),
                   np.array([np.inf, -np.inf], dtype=dtype))
         self._state = (vals, wits, aux, auxw, ints, tables)
+        self._scratch = (np.empty((B, prog.lead + 1), dtype=dtype),
+                         np.empty((B, prog.lead + 1) if self.explain else (1, 1), np.int64))
         return self._state
 
     def _advance(self, state: tuple, chunk: np.ndarray, n0: int, final: bool, out: np.ndarray,
@@ -381,7 +401,7 @@ class Monitor:
     def _verdicts(self, first: int, m: int, out: np.ndarray, out_wits: np.ndarray | None,
                   intervals: bool) -> Verdicts:
         one = self.streams is None
-        values = out[:, :m]
+        values = out[:, :m].copy()  # `out` may be the scratch buffer
         critical_steps = critical_predicates = None
         if self.explain and out_wits is not None and m:
             w = out_wits[:, :m]
