@@ -93,9 +93,10 @@ def is_flat(prog: P.Program) -> bool:
             continue
         if lo != hi:
             return False
-        if kind in (P.WMIN, P.WMAX) and ops[c0, 0] != P.EXPR:
+        if kind in (P.WMIN, P.WMAX, P.PMIN, P.PMAX) and ops[c0, 0] != P.EXPR:
             return False
-        if kind == P.UNTIL and (ops[c1, 0] != P.EXPR or (c0 >= 0 and ops[c0, 0] != P.EXPR)):
+        if kind in (P.UNTIL, P.SINCE) and (ops[c1, 0] != P.EXPR
+                                           or (c0 >= 0 and ops[c0, 0] != P.EXPR)):
             return False
     return True
 
@@ -128,8 +129,10 @@ def flat_source(struct: Structure, channels: Sequence[tuple[int, ...]], dtype: s
     `stljax.kernels.native.nan_filled_buffers`)."""
     instructions, args, expressions = struct
     row_of = _rows(channels)
-    consumed = {c0 for kind, c0, _ in instructions if kind in (P.WMIN, P.WMAX)} | {
-        c for kind, c0, c1 in instructions if kind == P.UNTIL for c in (c0, c1) if c >= 0}
+    consumed = {c0 for kind, c0, _ in instructions
+                if kind in (P.WMIN, P.WMAX, P.PMIN, P.PMAX)} | {
+        c for kind, c0, c1 in instructions if kind in (P.UNTIL, P.SINCE) for c in (c0, c1)
+        if c >= 0}
     nodes = [expressions[c0] if kind == P.EXPR else None for kind, c0, _ in instructions]
     loads = [line for node in expressions for line in _weights(node, channels, "    ")]
     steps: list[str] = []
@@ -157,6 +160,10 @@ def flat_source(struct: Structure, channels: Sequence[tuple[int, ...]], dtype: s
             steps += _window_step(k, kind == P.WMIN, nodes[c0], channels, row_of)
         elif kind == P.UNTIL:
             steps += _until_step(k, None if c0 < 0 else nodes[c0], nodes[c1], channels, row_of)
+        elif kind in (P.PMIN, P.PMAX):
+            steps += _past_window_step(k, kind == P.PMIN, nodes[c0], channels, row_of)
+        elif kind == P.SINCE:
+            steps += _since_step(k, None if c0 < 0 else nodes[c0], nodes[c1], channels, row_of)
         else:  # pragma: no cover (is_flat admits nothing else)
             raise ValueError(f"instruction kind {kind} in a flat program")
     return _FLAT_HEADER.format(dtype=dtype, jit=_JIT.format(signature=""),
@@ -201,6 +208,55 @@ def _until_step(k: int, left: PlanNode | None, right: PlanNode,
     lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
     lines += [f"{pad}    held = min(held, {left_value})"]
     lines += [f"{pad}for u in range(first, ops[{k}, 7] + 1):"]
+    lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
+    lines += [f"{pad}    if strict:",
+              f"{pad}        best = max(best, min({right_value}, held))",
+              f"{pad}        held = min(held, {left_value})",
+              f"{pad}    else:",
+              f"{pad}        held = min(held, {left_value})",
+              f"{pad}        best = max(best, min({right_value}, held))",
+              f"{pad}v{k} = best"]
+    return lines
+
+
+def _past_window_step(k: int, is_min: bool, node: PlanNode,
+                      channels: Sequence[tuple[int, ...]], row_of: dict[int, int]) -> list[str]:
+    """Historically (``is_min``) or once at ``t = ops[k, 1]`` over ``[max(0, t - b), t - a]``
+    (``b < 0``: from 0) of the pointwise ``node``, reduced in the same loop (the program gives
+    a FILL for ``t < a``, an empty window)."""
+    op, start = ("minimum", "INF") if is_min else ("maximum", "-INF")
+    rows = _node_rows(node, channels, row_of)
+    pad = "        "
+    lines = [f"{pad}e = ops[{k}, 1] - ops[{k}, 5]",
+             f"{pad}s = 0 if ops[{k}, 6] < 0 else max(0, ops[{k}, 1] - ops[{k}, 6])",
+             f"{pad}acc = {start}"]
+    lines += [f"{pad}r{r} = planes[{r}][s : e + 1]" for r in rows]
+    lines += [f"{pad}for u in range(e - s + 1):"]
+    lines += [f"{pad}    x{r} = r{r}[u]" for r in rows]
+    lines += [f"{pad}    acc = {op}(acc, {_expression(node, channels, row_of)})",
+              f"{pad}v{k} = acc"]
+    return lines
+
+
+def _since_step(k: int, left: PlanNode | None, right: PlanNode,
+                channels: Sequence[tuple[int, ...]], row_of: dict[int, int]) -> list[str]:
+    """``left S[a, b] right`` at ``t = ops[k, 1]`` (``>= a``: the program gives a FILL
+    before), `_until_step` backwards in time: the held minimum of left from ``t`` down, the
+    best ``min(right, held)`` from ``t - a`` down to ``v0 = ops[k, 7]`` (left down to
+    ``t' + 1`` when strict)."""
+    rows = sorted(set(_node_rows(right, channels, row_of))
+                  | set(() if left is None else _node_rows(left, channels, row_of)))
+    left_value = "INF" if left is None else _expression(left, channels, row_of)
+    right_value = _expression(right, channels, row_of)
+    pad = "        "
+    lines = [f"{pad}t0 = ops[{k}, 1]",
+             f"{pad}first = t0 - ops[{k}, 5]",
+             f"{pad}held = INF",
+             f"{pad}best = -INF",
+             f"{pad}for u in range(t0, first, -1):"]
+    lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
+    lines += [f"{pad}    held = min(held, {left_value})"]
+    lines += [f"{pad}for u in range(first, ops[{k}, 7] - 1, -1):"]
     lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
     lines += [f"{pad}    if strict:",
               f"{pad}        best = max(best, min({right_value}, held))",

@@ -45,9 +45,11 @@ from stljax.kernels.windows import DOUBLING_MAX_WIDTH  # the JAX kernels' doubli
 from stljax.language.formula import Predicate
 
 # Work rows per thread: 0-4 windows and until, 5-6 the until doubling's ping-pong buffers, then
-# one row per power of two up to DOUBLING_MAX_WIDTH (the doubling's held minima).
+# one row per power of two up to DOUBLING_MAX_WIDTH (the doubling's held minima), then the
+# since's three time-reversed rows (left, right, result).
 _LEVELS = 7
-_WORK_ROWS = _LEVELS + DOUBLING_MAX_WIDTH.bit_length()
+_REVERSED = _LEVELS + DOUBLING_MAX_WIDTH.bit_length()
+_WORK_ROWS = _REVERSED + 3
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 _inline = numba.njit(cache=True, inline="always", error_model="numpy")
@@ -269,6 +271,55 @@ def _until(left, right, o, lo, hi, a, b, e_hi, strict, work):
     _combine(out, until[s0 : valid + a + 1], True)
 
 
+@_jit
+def _past_window(x, o, lo, hi, a, b, is_min, tmp, tmp2):
+    """Historically (``is_min``) or once over ``[max(0, t - b), t - a]`` (``b < 0``: from 0) of
+    the row ``x``, written to ``o[lo..hi]``; a time ``t < a`` has an empty window (the
+    identity). The times whose window starts at 0 take a running min/max, the others
+    `_sliding`: O(T) either way."""
+    first = max(lo, a)
+    if first > lo:
+        o[lo : min(first, hi + 1)] = np.inf if is_min else -np.inf
+    if first > hi:
+        return
+    split = hi + 1 if b < 0 else min(hi + 1, max(first, b))  # times before: from sample 0
+    if split > first:
+        acc = _reduce(x[0 : first - a + 1], is_min)
+        o[first] = acc
+        for t in range(first + 1, split):
+            acc = _op(acc, x[t - a], is_min)
+            o[t] = acc
+    if split == hi:
+        o[hi] = _reduce(x[hi - b : hi - a + 1], is_min)
+    elif split < hi:
+        _sliding(x[split - b : hi - a + 1], b - a + 1, is_min, o[split : hi + 1], tmp, tmp2)
+
+
+@_jit
+def _since(left, right, o, lo, hi, a, b, v0, strict, work):
+    """``left S[a, b] right`` on ``[lo, hi]`` (``b < 0``: from 0): `_until` on the rows
+    reversed in time (``s = hi - t``; sample ``v0``, the first any window reads, becomes the
+    until's ``e_hi``), as `stljax.kernels.program.since_window` maps it. ``left`` is read on
+    ``[v0, hi]`` (``(v0, hi]`` when strict), ``right`` on ``[v0, hi - a]``; a time ``t < a``
+    has an empty window (-inf)."""
+    first = max(lo, a)
+    if first > lo:
+        o[lo : min(first, hi + 1)] = -np.inf
+    if first > hi:
+        return
+    e = hi - v0
+    window_end = -1 if b < 0 or b >= e else b
+    rev_left, rev_right, rev_out = work[_REVERSED], work[_REVERSED + 1], work[_REVERSED + 2]
+    for s in range(e if strict else e + 1):
+        rev_left[s] = left[hi - s]
+    for s in range(a, e + 1):
+        rev_right[s] = right[hi - s]
+    # (the until's doubling levels, work[_LEVELS:], stop before the reversed rows)
+    _until(rev_left, rev_right, rev_out, 0, hi - first, a, window_end, e, strict, work)
+    for t in range(first, hi + 1):
+        o[t] = rev_out[hi - t]
+
+
 @_inline
 def _signed(v, negate):
     return -v if negate else v  # not `v * sign`: a float64 sign would promote the loop
@@ -391,6 +442,11 @@ def execute(k, ops, args, rows, weights, counts, bounds, strict, buf, planes, wo
     elif kind == P.UNTIL:
         left = ones if c0 < 0 else buf[c0]
         _until(left, buf[c1], o, lo, hi, a, b, aux, strict, work)
+    elif kind == P.PMIN or kind == P.PMAX:
+        _past_window(buf[c0], o, lo, hi, a, b, kind == P.PMIN, work[0], work[1])
+    elif kind == P.SINCE:
+        left = ones if c0 < 0 else buf[c0]
+        _since(left, buf[c1], o, lo, hi, a, b, aux, strict, work)
 
 
 @_jit

@@ -25,9 +25,16 @@ UNTIL    ``row[c0] U[a, b] row[c1]`` (``c0 = -1``: a left operand that is never 
          `stljax.kernels.evaluation.until_reach`)
 EXPR     the pointwise sub-formula ``expressions[c0]`` (only with ``fuse_pointwise``: run by the
          generated kernels of `stljax.kernels.fused`, one loop per sub-formula)
+PMIN/PMAX past window ``[max(0, t - b), t - a]`` of ``row[c0]`` (historically / once; ``b = -1``:
+         from 0); a time ``t < a`` reads nothing (the identity)
+SINCE    ``row[c0] S[a, b] row[c1]`` (``c0 = -1``: a left operand that is never read, +inf;
+         ``b = -1``: from 0); ``aux``: the first sample any window reads (``v0`` of
+         `since_reach`); a time ``t < a`` reads nothing (-inf)
 ======== ========================================================================================
 
-Release ``l R r`` becomes ``NEG(UNTIL(NEG l, NEG r))``, its definition.
+Release ``l R r`` becomes ``NEG(UNTIL(NEG l, NEG r))``, its definition, and trigger ``l T r``
+``NEG(SINCE(NEG l, NEG r))``. Past operators read their operands at times up to their own,
+so they add nothing to a node's horizon; a time before ``a`` has an empty window.
 """
 
 from __future__ import annotations
@@ -42,7 +49,7 @@ from stljax.kernels.evaluation import PlanNode
 from stljax.kernels.evaluation import until_reach
 from stljax.language.formula import Predicate
 
-FILL, PRED, NEG, MIN, MAX, IMPLIES, WMIN, WMAX, UNTIL, EXPR = range(10)
+FILL, PRED, NEG, MIN, MAX, IMPLIES, WMIN, WMAX, UNTIL, EXPR, PMIN, PMAX, SINCE = range(13)
 
 _UNBOUNDED = -1
 
@@ -55,7 +62,7 @@ class Program:
         ops: ``(K, 8)`` int64 instructions (module doc); row ``K - 1`` is the root.
         args: ``(A,)`` int64 operand rows of the n-ary MIN/MAX instructions.
         row_length: samples per buffer row, ``T`` plus the padding that windows read past
-            the end of their operand.
+            the end of their operand (and a since's time-reversed rows past time 0).
         out_lo: first evaluation time; out_hi: last.
         expressions: the pointwise sub-formulas of the EXPR instructions.
     """
@@ -124,7 +131,27 @@ def compile_program(
     builder.emit(plan, lo, hi)
     ops = np.asarray(builder.ops, np.int64).reshape(-1, 8)
     args = np.asarray(builder.args or [0], np.int64)
-    return Program(ops, args, T + plan.horizon + 1, lo, hi, tuple(builder.expressions))
+    row_length = max(T + plan.horizon + 1, builder.reversed_length)
+    return Program(ops, args, row_length, lo, hi, tuple(builder.expressions))
+
+
+def since_reach(node: PlanNode, lo: int, hi: int) -> tuple[int, int] | None:
+    """``(first time, v0)`` of a past node at the times ``lo..hi``: the first time whose
+    window ``[t - b, t - a]`` is not empty (``max(lo, a)``) and the first sample any window
+    reads (``max(0, t - b)`` at that time, 0 when unbounded), or None when every window is
+    empty (``hi < a``)."""
+    first = max(lo, node.start)
+    if first > hi:
+        return None
+    return first, 0 if node.end is None else max(0, first - node.end)
+
+
+def since_window(v0: int, hi: int, a: int, b: int) -> tuple[int, int]:
+    """``(b', e)`` of the since kernel on time-reversed rows (``s = hi - t``): the window end
+    ``b'`` (-1: to ``e``, which every window reaching ``e`` is) and ``e = hi - v0``, the
+    reversed first sample (where the until kernel's rows end)."""
+    e = hi - v0
+    return (-1 if b < 0 or b >= e else b), e
 
 
 def _predicate_group(node: PlanNode) -> tuple[list[int], bool, bool] | None:
@@ -148,6 +175,7 @@ class _Builder:
         self.ops: list[list[int]] = []
         self.args: list[int] = []
         self.expressions: list[PlanNode] = []
+        self.reversed_length = 0  # the longest time-reversed row of a since
 
     def last(self, node: PlanNode) -> int:
         return self.T - 1 if self.truncate else self.T - 1 - node.horizon
@@ -185,6 +213,10 @@ class _Builder:
             return self.window(node, lo, hi, WMIN if kind == "always" else WMAX)
         if kind in ("until", "release"):
             return self.until(node, lo, hi, negate=kind == "release")
+        if kind in ("once", "historically"):
+            return self.past_window(node, lo, hi, PMIN if kind == "historically" else PMAX)
+        if kind in ("since", "trigger"):
+            return self.since(node, lo, hi, negate=kind == "trigger")
         raise TypeError(f"unknown plan node {kind!r}")
 
     def window(self, node: PlanNode, lo: int, hi: int, kind: int) -> int:
@@ -210,6 +242,37 @@ class _Builder:
             left = self.negated(left_node, lo, left_hi, negate)
         end = _UNBOUNDED if node.end is None else node.end
         out = self.add(UNTIL, lo, hi, left, right, node.start, end, e_hi)
+        return self.add(NEG, lo, hi, out) if negate else out
+
+    def past_window(self, node: PlanNode, lo: int, hi: int, kind: int) -> int:
+        reach = since_reach(node, lo, hi)
+        if reach is None:  # every window is empty
+            return self.add(FILL, lo, hi, aux=1 if kind == PMIN else -1)
+        _, v0 = reach
+        row = self.emit(node.children[0], v0, hi - node.start)
+        end = _UNBOUNDED if node.end is None else node.end
+        return self.add(kind, lo, hi, row, 0, node.start, end)
+
+    def since(self, node: PlanNode, lo: int, hi: int, *, negate: bool) -> int:
+        left_node, right_node = node.children
+        reach = since_reach(node, lo, hi)
+        if reach is None:
+            out = self.add(FILL, lo, hi, aux=-1)
+            return self.add(NEG, lo, hi, out) if negate else out
+        first, v0 = reach
+        a = node.start
+        right = self.negated(right_node, v0, hi - a, negate)
+        # strict: left is read on (t', t] only, so never at the first sample v0
+        left_lo = v0 + 1 if self.strict else v0
+        left = -1
+        if left_lo <= hi:
+            left = self.negated(left_node, left_lo, hi, negate)
+        end = _UNBOUNDED if node.end is None else node.end
+        b, e = since_window(v0, hi, a, end)
+        # the until kernel pads its reversed rows to the last sample its windows reach
+        self.reversed_length = max(self.reversed_length,
+                                   max(hi - first + (a if b < 0 else b), e) + 1)
+        out = self.add(SINCE, lo, hi, left, right, a, end, v0)
         return self.add(NEG, lo, hi, out) if negate else out
 
     def negated(self, node: PlanNode, lo: int, hi: int, negate: bool) -> int:
