@@ -28,8 +28,12 @@ from stljax.kernels.robustness import AUTO_FUSED_MIN_STEPS
 from stljax.kernels.robustness import ENGINES
 from stljax.kernels.robustness import robustness
 from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Historically
+from stljax.language.formula import Once
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import always
 from stljax.language.formula import eventually
@@ -50,6 +54,13 @@ FLAT = [
     Release(pred(1), pred(0, 1.0, -0.5), 0, 66),
     pred(0).implies(eventually(pred(1), 1, 9)),
 ]
+FLAT_PAST = [  # one generated kernel too: the past window or since over pointwise operands
+    Once(pred(0), 3, 80) & Historically(pred(1, -1.0, 0.5), 2, 40),
+    Historically(pred(0)) | ~Once(pred(1), 0, 5),
+    Since(pred(0, 1.0, -1.0), pred(1), 2, 75),
+    Trigger(pred(1), pred(0, 1.0, -0.5) & pred(1, -1.0, -2.0), 0, None),
+    always(pred(0), 0, 9) & Since(pred(0, 1.0, -1.0), pred(1), 0, 4),
+]
 NESTED = [
     eventually(always(pred(0), 0, 65) | pred(1), 5, 70),
     always(until(pred(0), pred(1), 0, 20), 0, 30),
@@ -67,7 +78,11 @@ def test_flat_programs_are_recognised():
         T = horizon(formula) + 20
         assert codegen.is_flat(_program(formula, T, 0, 0)), formula
         assert not codegen.is_flat(_program(formula, T, 0, 5)), formula  # a trace
-    for formula in NESTED:
+    for formula in FLAT_PAST:  # at a time whose windows are not empty
+        T = horizon(formula) + 100
+        assert codegen.is_flat(_program(formula, T, 90, 90)), formula
+        assert not codegen.is_flat(_program(formula, T, 0, 5)), formula
+    for formula in NESTED + [Once(always(pred(0), 0, 3), 0, 2)]:
         assert not codegen.is_flat(_program(formula, horizon(formula) + 20, 0, 0)), formula
     prog = _program(always(pred(0) & pred(1), 0, 3), 10, 0, 0)
     assert prog.ops[:, 0].tolist() == [program.EXPR, program.WMIN]  # the and is one EXPR
@@ -83,6 +98,18 @@ def test_the_same_bits_as_the_native_engine_on_finite_samples():
         for entry in (robustness, robustness_trace):
             np.testing.assert_array_equal(np.asarray(entry(spec, signal, engine="fused")),
                                           np.asarray(entry(spec, signal, engine="native")))
+
+
+@pytest.mark.parametrize("formula", FLAT_PAST, ids=str)
+@pytest.mark.parametrize("strict", [False, True])
+def test_flat_past_kernels_give_the_native_bits(formula, strict):
+    until_convention = "strict" if strict else "inclusive"
+    signal = np.round(np.random.default_rng(7).normal(size=(8, horizon(formula) + 120, 2)), 1)
+    for t in (0, 1, 3, 50, 119):  # empty windows, windows from time 0, full windows
+        with native.nan_filled_buffers():
+            got = robustness(formula, signal, t, until=until_convention, engine="fused")
+        np.testing.assert_array_equal(
+            got, robustness(formula, signal, t, until=until_convention, engine="native"))
 
 
 def test_the_source_depends_on_the_structure_only():

@@ -6,20 +6,26 @@ engine's selection.
 compared with the JAX kernels value for value (NaN, infinities and huge samples included) on
 random formulas and signals and on windows that take every path of the loops (doubling, van
 Herk blocks, block until, suffix scans, flat kernels), and the choice that ``engine="auto"``
-makes is checked.
+makes is checked. Formulas with past-time operators are compared with the slow reference
+(NaN and infinite samples included) on the same paths.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import UNTIL_CONVENTIONS
+from helpers import assert_close
 from helpers import assert_same_values
 from helpers import engine_outputs
 from helpers import examples
 from helpers import formulas
+from helpers import reference_robustness
+from helpers import reference_trace
 from helpers import special_signal
 from hypothesis import HealthCheck
 from hypothesis import given
@@ -34,8 +40,12 @@ from stljax.kernels.robustness import AUTO_NATIVE_MIN_STEPS
 from stljax.kernels.robustness import ENGINES
 from stljax.kernels.robustness import robustness
 from stljax.kernels.robustness import robustness_trace
+from stljax.language.formula import Historically
+from stljax.language.formula import Once
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import always
 from stljax.language.formula import eventually
 from stljax.language.formula import until
@@ -77,6 +87,60 @@ def test_same_values_as_the_jax_kernels(
     assert_same_values(*engine_outputs(robustness, formula, signal, t=t, **options))
 
 
+def check_against_the_reference(engine, formula, extra, t, seed, until_convention, truncate,
+                                specials, dtype):
+    """The trace and the robustness at ``t`` of ``engine`` against the slow reference (at one
+    time a NaN sample anywhere makes the value NaN), with every work buffer NaN-filled."""
+    rng = np.random.default_rng(seed)
+    length = t + horizon(formula) + 1 + extra
+    if truncate:
+        length = t + 1 + int(rng.integers(0, horizon(formula) + 2))
+    signal = special_signal(rng, (2, length, 3), dtype, specials)
+    options = {"until": until_convention, "truncate": truncate, "engine": engine}
+    with native.nan_filled_buffers():
+        trace = np.asarray(robustness_trace(formula, signal, **options))
+        value = np.asarray(robustness(formula, signal, t=t, **options))
+    assert trace.dtype == value.dtype == dtype
+    reference = {"until": until_convention, "truncate": truncate}
+    for i, trajectory in enumerate(signal):
+        assert_close(trace[i], reference_trace(formula, trajectory, **reference), dtype)
+        at_t = (np.nan if np.isnan(trajectory).any()
+                else reference_robustness(formula, trajectory, t, **reference))
+        assert_close(value[i], at_t, dtype)
+
+
+_PAST_DRAWS = {
+    "formula": formulas(n_channels=3, max_leaves=8, max_end=6, past=True),
+    "extra": st.integers(0, 5),
+    "t": st.integers(0, 4),
+    "seed": st.integers(0, 2**32 - 1),
+    "until_convention": st.sampled_from(UNTIL_CONVENTIONS),
+    "truncate": st.booleans(),
+    "specials": st.booleans(),
+    "dtype": st.sampled_from([np.float64, np.float32]),
+}
+
+
+@settings(max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**_PAST_DRAWS)
+def test_past_operators_match_the_reference_native(
+    formula, extra, t, seed, until_convention, truncate, specials, dtype
+):
+    check_against_the_reference("native", formula, extra, t, seed, until_convention, truncate,
+                                specials, dtype)
+
+
+# the fused engine draws from the past structure pool; each new structure compiles (seconds)
+@pytest.mark.structure_pool
+@settings(max_examples=examples(10), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**_PAST_DRAWS)
+def test_past_operators_match_the_reference_fused(
+    formula, extra, t, seed, until_convention, truncate, specials, dtype
+):
+    check_against_the_reference("fused", formula, extra, t, seed, until_convention, truncate,
+                                specials, dtype)
+
+
 WIDE = [
     always(pred(0), 3, 80),  # van Herk blocks
     eventually(pred(0), 2, 40),  # doubling
@@ -104,6 +168,47 @@ def test_every_window_path_matches(engine, formula, until_convention, truncate):
     assert_same_values(*engine_outputs(robustness_trace, formula, signal, **options))
     for t in (0, 7):
         assert_same_values(*engine_outputs(robustness, formula, signal, t=t, **options))
+
+
+PAST_WIDE = [
+    Once(pred(0), 3, 80),  # van Herk blocks after the times whose window starts at 0
+    Historically(pred(0), 2, 40),  # doubling
+    Historically(pred(0, -1.0)),  # running min from 0
+    Since(pred(0, 1.0, -1.0), pred(1), 2, 75),  # block until, reversed
+    Since(pred(0, 1.0, -1.0), pred(1), 4, 30),  # until by doubling, reversed
+    Since(pred(0, 1.0, -1.0), pred(1), 3, None),  # from time 0
+    Trigger(pred(1), pred(0, 1.0, -0.5), 0, 66),
+    Once(Historically(pred(0), 0, 65) | pred(1), 5, 70),
+    always(Since(pred(0), pred(1), 0, 20), 0, 30),  # a past operator under a future one
+    Since(eventually(pred(0), 1, 9), pred(1, -1.0), 1, 12),  # and the other way round
+    Once(pred(0), 3, 80) & Historically(pred(1, -1.0, 0.5), 2, 40),  # flat (fused: one kernel)
+    Since(pred(0, 1.0, -1.0), pred(1) & pred(0, -1.0, -2.0), 0, 500),  # wider than the signal
+]
+
+
+@functools.cache
+def _past_reference(formula, until_convention, truncate):
+    rng = np.random.default_rng(len(str(formula)))
+    signal = special_signal(rng, (2, horizon(formula) + 100, 2), np.float64, False)
+    options = {"until": until_convention, "truncate": truncate}
+    traces = [reference_trace(formula, x, **options) for x in signal]
+    return signal, np.array(traces)
+
+
+@pytest.mark.parametrize("engine", CPU_ENGINES)
+@pytest.mark.parametrize("formula", PAST_WIDE, ids=str)
+@pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
+@pytest.mark.parametrize("truncate", [False, True])
+def test_every_past_window_path_matches_the_reference(engine, formula, until_convention,
+                                                      truncate):
+    signal, expected = _past_reference(formula, until_convention, truncate)
+    options = {"until": until_convention, "truncate": truncate, "engine": engine}
+    with native.nan_filled_buffers():
+        trace = np.asarray(robustness_trace(formula, signal, **options))
+        assert_close(trace, expected, np.float64)
+        for t in (0, 7, 90):
+            value = np.asarray(robustness(formula, signal, t=t, **options))
+            assert_close(value, expected[:, t], np.float64)
 
 
 @pytest.mark.parametrize("engine", CPU_ENGINES)
@@ -156,6 +261,7 @@ def test_engine_errors():
 def test_one_compiled_kernel_serves_every_formula():
     signal = np.random.default_rng(0).normal(size=(3, 40, 2))
     specs = [always(pred(0), 0, k) | until(pred(1), pred(0), 1, k + 2) for k in range(1, 6)]
+    specs += [Once(pred(0), 0, k) | Trigger(pred(1), pred(0), 1, k + 2) for k in range(1, 3)]
     robustness(specs[0], signal, engine="native")
     before = len(native.evaluate_batch.signatures)
     for spec in specs:
@@ -173,6 +279,28 @@ def test_program_ranges_follow_the_evaluator():
     # the predicates are evaluated only where their windows read them
     assert prog.ops[0, 1:3].tolist() == [0, 4] and prog.ops[2, 1:3].tolist() == [2, 3]
     assert prog.n_out == 1 and prog.row_length == 20 + horizon(spec) + 1
+
+
+def test_past_program_ranges_read_back_to_time_zero_only():
+    spec = Once(pred(0), 2, 5) & Since(pred(1), pred(0), 1, 30)
+    plan, _ = build_plan(spec)
+    prog = program.compile_program(plan, 20, 7, 7, strict=True, truncate=False)
+    kinds = prog.ops[:, 0].tolist()
+    assert kinds == [program.PRED, program.PMAX, program.PRED, program.PRED, program.SINCE,
+                     program.MIN]
+    # once: [7 - 5, 7 - 2]; since: right on [0, 7 - 1], left (strict) on (0, 7]
+    assert prog.ops[0, 1:3].tolist() == [2, 5]
+    assert prog.ops[2, 1:3].tolist() == [0, 6] and prog.ops[3, 1:3].tolist() == [1, 7]
+    assert horizon(spec) == 0
+    assert prog.row_length == 20 + 1  # every window of width 30 reaches time 0: unbounded
+    # a trace: the since's time-reversed rows reach back past time 0 by the window's width
+    trace = program.compile_program(build_plan(Since(pred(1), pred(0), 1, 5))[0], 20, 0, 19,
+                                    strict=False, truncate=False)
+    assert trace.row_length == (19 - 1) + 5 + 1
+    # before t = a every window is empty: no instruction reads the operand
+    early = program.compile_program(plan, 20, 0, 1, strict=False, truncate=False)
+    assert early.ops[:, 0].tolist() == [program.FILL, program.PRED, program.PRED,
+                                        program.SINCE, program.MIN]
 
 
 def test_outputs_are_aligned_and_empty_batches_work():

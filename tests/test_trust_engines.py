@@ -96,6 +96,11 @@ def _integer_signal(rng: np.random.Generator, shape, kind: int) -> np.ndarray:
 def test_nan_filled_buffers_change_no_result(
     engine, formula, extra, t, seed, until_convention, truncate, kind, dtype
 ):
+    _check_nan_filled(engine, formula, extra, t, seed, until_convention, truncate, kind, dtype)
+
+
+def _check_nan_filled(engine, formula, extra, t, seed, until_convention, truncate, kind, dtype):
+    """With NaN-filled buffers, the trace and the value at ``t`` are the reference's."""
     rng = np.random.default_rng(seed)
     h = horizon(formula)
     length = t + 1 + (int(rng.integers(0, h + 2)) if truncate else h + extra)
@@ -110,6 +115,50 @@ def test_nan_filled_buffers_change_no_result(
         assert_close(trace[i], expected, dtype)
         at_t = reference_robustness(formula, s, t, until=until_convention, truncate=truncate)
         assert_close(value[i], at_t, dtype)
+
+
+# the past-time operators on the CPU engines (the fused engine from the past structure pool)
+@pytest.mark.parametrize("engine", CPU_ENGINES)
+@settings(max_examples=examples(8), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    formula=formulas(n_channels=3, max_leaves=8, max_end=6, past=True),
+    extra=st.integers(0, 4),
+    t=st.integers(0, 4),
+    seed=st.integers(0, 2**32 - 1),
+    until_convention=st.sampled_from(UNTIL_CONVENTIONS),
+    truncate=st.booleans(),
+    kind=st.integers(0, 1),
+    dtype=st.sampled_from([np.float64, np.float32]),
+)
+def test_nan_filled_buffers_change_no_past_result(
+    engine, formula, extra, t, seed, until_convention, truncate, kind, dtype
+):
+    _check_nan_filled(engine, formula, extra, t, seed, until_convention, truncate, kind, dtype)
+
+
+_PAST_STRICT = [
+    "O[0,2]((x >= 0) S (y >= 0))",
+    "H[0,2]((x >= 0) trigger (y >= 0))",
+    "H[1,3]((x >= 0) S (y >= 0)) & O((x >= 0) S[0,4] (y >= 0))",
+    "(x >= 0) S[0,0] (y >= 0)",  # strict: the left operand is never read
+]
+
+
+@pytest.mark.parametrize("engine", CPU_ENGINES)
+@pytest.mark.parametrize("spec", _PAST_STRICT)
+@pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
+def test_since_reads_only_written_rows(engine, spec, until_convention):
+    formula = parse(spec, signals=["x", "y"])
+    signal = np.ones((2, 20, 2))
+    signal[:, ::3, 1] = -1.0
+    expected = reference_trace(formula, signal[0], until=until_convention)
+    with native.nan_filled_buffers():
+        trace = np.asarray(robustness_trace(formula, signal, until=until_convention,
+                                            engine=engine))
+        value = np.asarray(robustness(formula, signal, 9, until=until_convention,
+                                      engine=engine))
+    np.testing.assert_array_equal(trace, np.broadcast_to(expected, trace.shape))
+    np.testing.assert_array_equal(value, expected[9])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -149,6 +198,11 @@ def test_truncated_release_empty_window_reads_no_left_operand(engine):
 def test_truncated_nan_in_the_tail_only_where_the_reference_reads_it(
     engine, formula, seed, until_convention, tail
 ):
+    _check_truncated_tail(engine, formula, seed, until_convention, tail)
+
+
+def _check_truncated_tail(engine, formula, seed, until_convention, tail):
+    """A NaN in the truncated tail is NaN in the trace exactly where the reference reads it."""
     rng = np.random.default_rng(seed)
     length = int(rng.integers(2, horizon(formula) + 4))
     signal = np.round(rng.normal(size=(length, 2)), 1)
@@ -158,6 +212,34 @@ def test_truncated_nan_in_the_tail_only_where_the_reference_reads_it(
                                       engine=engine))
     expected = reference_trace(formula, signal, until=until_convention, truncate=True)
     assert_close(got, expected, np.float64)  # NaN exactly where the reference has it
+
+
+@pytest.mark.parametrize("engine", CPU_ENGINES)
+@settings(max_examples=examples(8), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    formula=formulas(n_channels=2, max_leaves=8, max_end=5, constants=False, past=True),
+    seed=st.integers(0, 2**32 - 1),
+    until_convention=st.sampled_from(UNTIL_CONVENTIONS),
+    tail=st.integers(1, 4),
+)
+def test_truncated_past_nan_only_where_the_reference_reads_it(
+    engine, formula, seed, until_convention, tail
+):
+    _check_truncated_tail(engine, formula, seed, until_convention, tail)
+
+
+@pytest.mark.parametrize("spec", ["O[1,2](x >= 0)", "(x >= 0) S[2,3] (y >= 0)",
+                                  "H[2,4](x >= 0)", "(x >= 0) trigger[3,3] (y >= 0)"])
+@pytest.mark.parametrize("engine", CPU_ENGINES)
+def test_past_empty_window_reads_nothing(engine, spec):
+    # before t = a the window is empty: the identity, not the NaN at time 0
+    formula = parse(spec, signals=["x", "y"])
+    signal = np.ones((1, 6, 2))
+    signal[0, 0] = np.nan
+    trace = np.asarray(robustness_trace(formula, signal, engine=engine))[0]
+    expected = reference_trace(formula, signal[0])
+    assert np.isinf(expected[: formula.start]).all()
+    assert_close(trace, expected, np.float64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -264,3 +346,28 @@ def test_every_engine_gives_the_same_bits(formula, t, seed, until_convention, tr
         alone = np.asarray(robustness(formula, signal[1:2], t, engine="fused", **options))
         batch = np.asarray(robustness(formula, signal, t, engine="jax", **options))
     np.testing.assert_array_equal(alone, batch[1:2])
+
+
+@pytest.mark.structure_pool
+@settings(max_examples=examples(8), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    formula=formulas(n_channels=3, max_leaves=8, max_end=5, past=True),
+    t=st.integers(0, 4),
+    seed=st.integers(0, 2**32 - 1),
+    until_convention=st.sampled_from(UNTIL_CONVENTIONS),
+    truncate=st.booleans(),
+    dtype=st.sampled_from([np.float32, np.float64]),
+)
+def test_the_cpu_engines_give_the_same_bits_on_past_formulas(
+    formula, t, seed, until_convention, truncate, dtype
+):
+    rng = np.random.default_rng(seed)
+    formula = _with_coefficients(formula, list(rng.choice(_COEFFICIENTS, size=200)))
+    h = horizon(formula)
+    length = t + 1 + (int(rng.integers(0, h + 2)) if truncate else h + int(rng.integers(0, 3)))
+    signal = _hard_signal(rng, (4, length, 3), dtype)
+    options = {"until": until_convention, "truncate": truncate}
+    for entry, at in ((robustness_trace, {}), (robustness, {"t": t})):
+        _assert_all_equal({engine: np.asarray(entry(formula, signal, engine=engine, **at,
+                                                    **options))
+                           for engine in CPU_ENGINES})

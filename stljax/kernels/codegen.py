@@ -10,8 +10,9 @@ the kernels read from the program's instruction array at run time:
   first-class function argument, so that interpreter is compiled once for every formula.
 * `flat_source`: a whole kernel for robustness at one time when every temporal operator reads
   pointwise operands only (`is_flat`; most specs: boolean combinations of always, eventually and
-  until of regions). Each window is one loop that evaluates its operand and reduces it at once
-  (`stljax.kernels.intrinsics`, vectorised), each until one loop, with no rows in between.
+  until of regions, and of their past-time mirrors once, historically and since). Each window is
+  one loop that evaluates its operand and reduces it at once (`stljax.kernels.intrinsics`,
+  vectorised), each until or since one loop, with no rows in between.
 
 Every predicate is written ``(x_c0 * w0 + x_c1 * w1 ...) - b``, summed in channel order as the
 other engines do. The functions are compiled with ``fastmath={"nnan", "nsz"}``: the caller runs

@@ -5,12 +5,12 @@ obstacle of a navigation spec costs a pass per face and its windows a pass per l
 program is compiled with ``fuse_pointwise`` (each sub-formula without a temporal operator is one
 EXPR instruction) and code is generated for it:
 
-* robustness at one time of a flat formula (every temporal operator over pointwise operands,
-  `stljax.kernels.codegen.is_flat`) runs a whole generated kernel: one loop per window that
-  evaluates
-  and reduces at once, no rows in between;
+* robustness at one time of a flat formula (every temporal operator, future or past, over
+  pointwise operands, `stljax.kernels.codegen.is_flat`) runs a whole generated kernel: one loop
+  per window that evaluates and reduces at once, no rows in between;
 * anything else runs an interpreter (compiled once per dtype) that calls the generated
-  ``expressions`` for the EXPR instructions and `stljax.kernels.native.execute` for the others.
+  ``expressions`` for the EXPR instructions and `stljax.kernels.native.execute` for the others
+  (the native engine's loops: traces of past-time operators run there).
 
 The generated source depends on the structure only, never on the coefficients, window bounds
 or signal length, so changing a region's numbers does not compile again. It is written to a

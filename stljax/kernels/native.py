@@ -18,7 +18,9 @@ tests/test_trust_engines.py). With
 ``nan_anywhere`` (robustness at one time) a trajectory with a NaN sample anywhere is NaN, as
 the JAX kernels' NaN check makes it. Windows and until cost O(T) whatever their width:
 doubling for windows up to 64 samples, van Herk / Gil-Werman blocks beyond, the block until of
-`stljax.kernels.windows` (its recurrences written as loops).
+`stljax.kernels.windows` (its recurrences written as loops). The past-time operators too: a
+past window is a running min/max where it starts at time 0 and a sliding one after, and since
+is the until kernel on its operands reversed in time (time 0 becomes the until's last sample).
 """
 
 from __future__ import annotations
