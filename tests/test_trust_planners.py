@@ -287,3 +287,39 @@ def test_gradient_certified_is_exact_rho_positive():
     assert not certified(0.1, 0.2) and certified(0.2, 0.2)
     np.testing.assert_array_equal(certified(np.array([-1.0, 0.0, 0.5]), None),
                                   [False, False, True])
+
+
+# ---------------------------------------------------------------------------------------------
+# Past-time operators: the exact planners' big-M encoding has no rows for them
+
+
+_PAST_SPECS = [
+    ("F[0,30]((x, y) in goal & O[0,5] !((x, y) in obstacle))", "once"),
+    ("G[0,30](H[0,3] !((x, y) in obstacle)) & F[0,30]((x, y) in goal)", "historically"),
+    ("F[0,30]((x, y) in goal & (!((x, y) in obstacle) S[0,10] x <= -0.5))", "since"),
+    ("F[0,30]((x, y) in goal & prev !((x, y) in obstacle))", "historically"),
+]
+
+
+@pytest.mark.parametrize("spec, operator", _PAST_SPECS)
+def test_past_operators_are_one_clear_error_of_the_exact_planners(spec, operator, tmp_path,
+                                                                  capsys):
+    from planners.errors import ScenarioError
+    from planners.milp.planner import build_model
+    from planners.milp.planner import plan_milp
+    from planners.mpc.spec import MpcSpecError
+
+    path = tmp_path / "past.toml"
+    path.write_text(double_integrator_toml("past", spec))
+    scenario = load_scenario(str(path))
+    named = f"past-time operator {operator} in "
+    for warm_start in (None, "gradient", "mpc"):  # refused before any seed is planned
+        with pytest.raises(ScenarioError, match=f"scenario 'past': the MILP planner .*{named}"):
+            plan_milp(scenario, warm_start=warm_start)
+    with pytest.raises(ScenarioError, match=named):
+        build_model(scenario)
+    with pytest.raises(MpcSpecError, match=f"the MPC cannot encode the {named}"):
+        run_mpc(scenario)
+    _one_line_exit_2(main(["plan", str(path)]), capsys, named)
+    _one_line_exit_2(main(["plan", str(path), "--warm-start", "gradient"]), capsys, named)
+    _one_line_exit_2(main(["run", str(path)]), capsys, named)

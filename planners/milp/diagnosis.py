@@ -1,5 +1,9 @@
 """Why a specification cannot be met: static region checks and the best-robustness witness.
 
+`check_encodable` runs first: the exact big-M encodings (`planners.milp.encoding`) have rows
+for the future-time operators only, so a past-time operator (once, historically, since,
+trigger, prev) is one clear error that names it.
+
 Two checks back `InfeasibleSpecError`:
 
 * `check_regions` runs before any solve. Every region-membership requirement (a conjunction of
@@ -19,6 +23,8 @@ from scipy.optimize import linprog
 
 from planners.errors import InfeasibleSpecError
 from planners.errors import InfeasibleWitness
+from planners.errors import ScenarioError
+from stljax.language.formula import PAST
 from stljax.language.formula import Always
 from stljax.language.formula import And
 from stljax.language.formula import Eventually
@@ -29,6 +35,7 @@ from stljax.language.formula import Predicate
 from stljax.language.formula import Release
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
+from stljax.language.formula import walk
 from stljax.language.printing import to_string
 
 
@@ -41,6 +48,28 @@ def region_label(preds: tuple[Predicate, ...]) -> str | None:
         base = p.name.lstrip("!").split("[")[0]
         names.add(base)
     return names.pop() if len(names) == 1 else None
+
+
+def check_encodable(
+    formula: Formula, *, signals=None, planner: str = "the MILP planner",
+    error: type[ValueError] = ScenarioError,
+) -> None:
+    """Raise ``error`` naming the first past-time operator of ``formula`` (pre-order), which
+    the big-M encodings cannot encode; nothing for a formula without one.
+
+    Args:
+        formula: the specification (any form: the check looks at every node).
+        signals: channel names, for the message.
+        planner: who cannot encode it, for the message.
+        error: the exception type (`ScenarioError`; the MPC raises its `MpcSpecError`).
+    """
+    node = next((n for n in walk(formula) if isinstance(n, PAST)), None)
+    if node is None:
+        return
+    name = type(node).__name__.lower()
+    raise error(f"{planner} cannot encode the past-time operator {name} in "
+                f"{to_string(node, signals)}: its big-M encoding has rows for future-time "
+                "operators only (plan it with the gradient planner)")
 
 
 def chebyshev_radius(preds: tuple[Predicate, ...]) -> float:

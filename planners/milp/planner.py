@@ -41,6 +41,7 @@ import numpy as np
 from planners.errors import InfeasibleSpecError
 from planners.errors import InfeasibleWitness
 from planners.errors import SolverError
+from planners.milp.diagnosis import check_encodable
 from planners.milp.diagnosis import check_regions
 from planners.milp.diagnosis import witness_from_plan
 from planners.milp.lazy import solve_lazy
@@ -104,6 +105,7 @@ def build_model(
     if opts.horizon is None:
         T = max(T + int(times.max()), fixed.shape[0] - 1, 1)
     formula = nnf(sc.formula) if formula_nnf is None else formula_nnf
+    _check_encodable(sc, formula)
     if opts.objective == "min-input":
         check_regions(nnf(sc.formula), opts.rho_min, signals=sc.signals)
     try:
@@ -157,6 +159,7 @@ def plan_milp(
     options = _options(options)
     sc = scenario
     opts = sc.options
+    _check_encodable(sc, sc.formula)  # before any seed is planned
     rel_default, abs_default = _DEFAULT_GAPS[opts.objective]
     seed_info = None
     if isinstance(warm_start, str):
@@ -208,6 +211,11 @@ def plan_milp(
         _raise_for(solution, sc, options)
     return _with_seed(plan_from_solution(model, sc, solution, build_time=build_time), seed_info,
                       reduction)
+
+
+def _check_encodable(sc: Scenario, formula: Formula) -> None:
+    """`check_encodable`, the message naming the scenario."""
+    check_encodable(formula, signals=sc.signals, planner=f"scenario {sc.name!r}: the MILP planner")
 
 
 def _options(options: MilpOptions | None) -> MilpOptions:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from planners.milp.diagnosis import check_encodable
 from planners.milp.diagnosis import region_label
 from stljax.language.formula import Always
 from stljax.language.formula import And
@@ -150,8 +151,10 @@ def split_spec(
 
     Raises:
         MpcSpecError: a goal window starts after the run's end, a body reads more steps than
-            the prediction horizon can hold, or the specification is constantly false.
+            the prediction horizon can hold, the specification is constantly false, or it has
+            a past-time operator (the MPC's rows are the MILP's big-M encoding).
     """
+    check_encodable(formula, signals=signals, planner="the MPC", error=MpcSpecError)
     root = nnf(formula)
     conjuncts = root.operands if isinstance(root, And) else (root,)
     invariants: list[Part] = []
