@@ -245,6 +245,24 @@ def test_auto_runs_native_for_large_traces_on_the_cpu(monkeypatch):
     assert len(calls) == 3
 
 
+def test_auto_runs_a_cpu_engine_for_large_past_batches(monkeypatch):
+    from stljax.kernels import fused
+    from stljax.kernels.robustness import AUTO_FUSED_MIN_STEPS
+
+    spec = Once(pred(0), 1, 2)  # x = 0, 1, 2, 3: -inf at t = 0, then x(t - 1)
+    T = 4
+    big = np.tile(np.arange(T, dtype=float)[:, None], (AUTO_FUSED_MIN_STEPS // T, 1, 1))
+    calls = []
+    for module in (native, fused):
+        run = module.run
+        monkeypatch.setattr(module, "run", lambda *a, _run=run, _name=module.__name__, **k:
+                            calls.append(_name.rsplit(".", 1)[1]) or _run(*a, **k))
+    trace = np.asarray(robustness_trace(spec, big[: AUTO_NATIVE_MIN_STEPS // T]))
+    assert calls == ["native"] and (trace == [-np.inf, 0.0, 1.0, 2.0]).all()
+    assert (np.asarray(robustness(spec, big, 3)) == 2.0).all()
+    assert calls == ["native", "fused"]
+
+
 def test_engine_errors():
     spec = pred(0)
     with pytest.raises(ValueError,
