@@ -196,9 +196,10 @@ def _past_reference(formula, until_convention, truncate):
 
 
 @pytest.mark.parametrize("engine", CPU_ENGINES)
-@pytest.mark.parametrize("formula", PAST_WIDE, ids=str)
+@pytest.mark.parametrize(("formula", "truncate"), [  # truncation changes nothing at horizon 0
+    (f, truncate) for f in PAST_WIDE for truncate in ((False, True) if horizon(f) else (False,))
+], ids=str)
 @pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
-@pytest.mark.parametrize("truncate", [False, True])
 def test_every_past_window_path_matches_the_reference(engine, formula, until_convention,
                                                       truncate):
     signal, expected = _past_reference(formula, until_convention, truncate)
