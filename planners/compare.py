@@ -35,6 +35,7 @@ import numpy as np
 
 from planners.gradient.planner import GradientOptions
 from planners.gradient.planner import plan_gradient
+from planners.milp.diagnosis import check_encodable
 from planners.milp.planner import build_model
 from planners.milp.planner import plan_from_solution
 from planners.milp.warmstart import TimedSolve
@@ -141,10 +142,16 @@ def compare_planners(
 
     Returns:
         The `Comparison`.
+
+    Raises:
+        ScenarioError: the specification has a past-time operator, which the MILP cannot
+            encode (`planners.milp.diagnosis.check_encodable`).
     """
     sc = scenario.with_options(objective=objective, input_weight=input_weight,
                                time_limit=time_limit, threads=threads)
     opts = sc.options
+    # the MILP is the reference: refuse what it cannot encode before the gradient planner runs
+    check_encodable(sc.formula, signals=sc.signals, planner="the MILP planner")
     phase(f"{sc.name}: gradient planner")
     gradient = plan_gradient(sc, options=gradient_options)
     gaps = {"mip_rel_gap": opts.mip_rel_gap if opts.mip_rel_gap is not None else

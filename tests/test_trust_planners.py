@@ -303,7 +303,7 @@ _PAST_SPECS = [
 
 @pytest.mark.parametrize("spec, operator", _PAST_SPECS)
 def test_past_operators_are_one_clear_error_of_the_exact_planners(spec, operator, tmp_path,
-                                                                  capsys):
+                                                                  monkeypatch, capsys):
     from planners.errors import ScenarioError
     from planners.milp.planner import build_model
     from planners.milp.planner import plan_milp
@@ -323,3 +323,10 @@ def test_past_operators_are_one_clear_error_of_the_exact_planners(spec, operator
     _one_line_exit_2(main(["plan", str(path)]), capsys, named)
     _one_line_exit_2(main(["plan", str(path), "--warm-start", "gradient"]), capsys, named)
     _one_line_exit_2(main(["run", str(path)]), capsys, named)
+    def refuse(*args, **kwargs):
+        raise AssertionError("the gradient planner ran before the spec was checked")
+
+    monkeypatch.setattr("planners.compare.plan_gradient", refuse)
+    with pytest.raises(ScenarioError, match=named):
+        compare_planners(scenario)
+    _one_line_exit_2(main(["compare", str(path)]), capsys, named)
