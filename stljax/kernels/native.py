@@ -301,7 +301,7 @@ def _past_window(x, o, lo, hi, a, b, is_min, tmp, tmp2):
 def _since(left, right, o, lo, hi, a, b, v0, strict, work):
     """``left S[a, b] right`` on ``[lo, hi]`` (``b < 0``: from 0): `_until` on the rows
     reversed in time (``s = hi - t``; sample ``v0``, the first any window reads, becomes the
-    until's ``e_hi``), as `stljax.kernels.program.since_window` maps it. ``left`` is read on
+    until's ``e_hi``; `stljax.kernels.program.since_window` gives ``b``). ``left`` is read on
     ``[v0, hi]`` (``(v0, hi]`` when strict), ``right`` on ``[v0, hi - a]``; a time ``t < a``
     has an empty window (-inf)."""
     first = max(lo, a)
@@ -310,14 +310,13 @@ def _since(left, right, o, lo, hi, a, b, v0, strict, work):
     if first > hi:
         return
     e = hi - v0
-    window_end = -1 if b < 0 or b >= e else b
     rev_left, rev_right, rev_out = work[_REVERSED], work[_REVERSED + 1], work[_REVERSED + 2]
     for s in range(e if strict else e + 1):
         rev_left[s] = left[hi - s]
     for s in range(a, e + 1):
         rev_right[s] = right[hi - s]
     # (the until's doubling levels, work[_LEVELS:], stop before the reversed rows)
-    _until(rev_left, rev_right, rev_out, 0, hi - first, a, window_end, e, strict, work)
+    _until(rev_left, rev_right, rev_out, 0, hi - first, a, b, e, strict, work)
     for t in range(first, hi + 1):
         o[t] = rev_out[hi - t]
 

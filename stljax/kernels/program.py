@@ -28,8 +28,9 @@ EXPR     the pointwise sub-formula ``expressions[c0]`` (only with ``fuse_pointwi
 PMIN/PMAX past window ``[max(0, t - b), t - a]`` of ``row[c0]`` (historically / once; ``b = -1``:
          from 0); a time ``t < a`` reads nothing (the identity)
 SINCE    ``row[c0] S[a, b] row[c1]`` (``c0 = -1``: a left operand that is never read, +inf;
-         ``b = -1``: from 0); ``aux``: the first sample any window reads (``v0`` of
-         `since_reach`); a time ``t < a`` reads nothing (-inf)
+         ``b = -1``: from 0, as every window that reaches time 0, `since_window`); ``aux``:
+         the first sample any window reads (``v0`` of `since_reach`); a time ``t < a``
+         reads nothing (-inf)
 ======== ========================================================================================
 
 Release ``l R r`` becomes ``NEG(UNTIL(NEG l, NEG r))``, its definition, and trigger ``l T r``
@@ -272,7 +273,7 @@ class _Builder:
         # the until kernel pads its reversed rows to the last sample its windows reach
         self.reversed_length = max(self.reversed_length,
                                    max(hi - first + (a if b < 0 else b), e) + 1)
-        out = self.add(SINCE, lo, hi, left, right, a, end, v0)
+        out = self.add(SINCE, lo, hi, left, right, a, b, v0)
         return self.add(NEG, lo, hi, out) if negate else out
 
     def negated(self, node: PlanNode, lo: int, hi: int, negate: bool) -> int:
