@@ -305,6 +305,7 @@ _PAST_SPECS = [
 def test_past_operators_are_one_clear_error_of_the_exact_planners(spec, operator, tmp_path,
                                                                   monkeypatch, capsys):
     from planners.errors import ScenarioError
+    from planners.milp.model import build_milp
     from planners.milp.planner import build_model
     from planners.milp.planner import plan_milp
     from planners.mpc.spec import MpcSpecError
@@ -318,6 +319,12 @@ def test_past_operators_are_one_clear_error_of_the_exact_planners(spec, operator
             plan_milp(scenario, warm_start=warm_start)
     with pytest.raises(ScenarioError, match=named):
         build_model(scenario)
+    system = scenario.system
+    with pytest.raises(ScenarioError, match=f"the big-M encoding cannot encode the {named}"):
+        build_milp(system.A, system.B, system.C, system.D, scenario.x0[None], scenario.formula,
+                   scenario.horizon, state_lower=scenario.state_lower,
+                   state_upper=scenario.state_upper, input_lower=scenario.input_lower,
+                   input_upper=scenario.input_upper)
     with pytest.raises(MpcSpecError, match=f"the MPC cannot encode the {named}"):
         run_mpc(scenario)
     _one_line_exit_2(main(["plan", str(path)]), capsys, named)

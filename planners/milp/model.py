@@ -30,6 +30,7 @@ import highspy
 import numpy as np
 
 from planners.errors import SolverError
+from planners.milp.diagnosis import check_encodable
 from planners.milp.encoding.base import Builder
 from planners.milp.encoding.base import ModelArrays
 from planners.milp.encoding.base import SignalMap
@@ -543,12 +544,18 @@ def build_milp(
             plan of interest obeys (`planners.milp.tighten`), intersected with the box for
             the state columns and the big-M values (the model is then specific to x0).
         verbose: HiGHS console output.
+
+    Raises:
+        ScenarioError: the formula has a past-time operator (`check_encodable`).
+        ValueError: a bad objective, encoding or horizon.
     """
     start = time.perf_counter()
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if encoding not in ENCODINGS:
         raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+    for part in (formula_nnf, *(formula for formula, _ in requirements)):
+        check_encodable(part, planner="the big-M encoding")
     A, B = np.atleast_2d(np.asarray(A, float)), np.atleast_2d(np.asarray(B, float))
     C, D = np.atleast_2d(np.asarray(C, float)), np.atleast_2d(np.asarray(D, float))
     n, m = B.shape
