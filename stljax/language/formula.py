@@ -436,16 +436,18 @@ class Release(_Binary):
 
 @dataclass(frozen=True)
 class Once(_Temporal):
-    """``O[start,end] child``: robustness is the max of ``rho(child)`` over the past window
-    ``[t-end, t-start]``, clipped at the first sample (``end=None``: back to time 0). An empty
-    window (``t < start``) gives -inf, the identity of max (as rtamt)."""
+    """``O[start,end] child``: robustness is the max of ``rho(child)`` over ``[t-end, t-start]``.
+
+    The window is clipped at the first sample (``end=None``: back to time 0); an empty window
+    (``t < start``) gives -inf, the identity of max (as rtamt)."""
 
 
 @dataclass(frozen=True)
 class Historically(_Temporal):
-    """``H[start,end] child``: robustness is the min of ``rho(child)`` over the past window
-    ``[t-end, t-start]``, clipped at the first sample; an empty window gives +inf. ``prev
-    child`` is ``H[1,1] child``: the previous sample, +inf at time 0 (rtamt's ``prev``)."""
+    """``H[start,end] child``: robustness is the min of ``rho(child)`` over ``[t-end, t-start]``.
+
+    The window is clipped at the first sample; an empty window gives +inf. ``prev child`` is
+    ``H[1,1] child``: the previous sample, +inf at time 0 (rtamt's ``prev``)."""
 
 
 @dataclass(frozen=True)
