@@ -403,9 +403,10 @@ class _Evaluator:
         right = self.evaluate_stored(right_node, lo + a, e_hi, path + (1,))
         right = -right if negate else right
         # strict: left is read up to t' - 1 only, so never at e_hi (+inf, the min's identity,
-        # stands there); evaluating exactly what is read keeps `covered` exact for NaN
+        # stands there), and not at all for b = 0; evaluating exactly what is read keeps
+        # `covered` exact for NaN
         left_hi = e_hi - 1 if self.strict else e_hi
-        if left_hi < lo:
+        if left_hi < lo or (self.strict and b == 0):
             left = self.full(e_hi - lo + 1, jnp.inf)
         else:
             left = self.evaluate_stored(left_node, lo, left_hi, path + (0,))
@@ -418,6 +419,92 @@ class _Evaluator:
         if valid < length:
             out = jnp.concatenate([out[:, :valid], self.full(length - valid, -jnp.inf)], axis=1)
         return out
+
+    # -- once / historically / since / trigger: windows [t - b, t - a] clipped at 0 -----------
+
+    def _once(self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]) -> jax.Array:
+        return self._past_unary(node, lo, hi, path, "max")
+
+    def _historically(self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]
+                      ) -> jax.Array:
+        return self._past_unary(node, lo, hi, path, "min")
+
+    def _past_unary(
+        self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...], kind: windows.Kind
+    ) -> jax.Array:
+        """Once (max) / historically (min) over ``[max(0, t - b), t - a]`` (from 0 when
+        unbounded); the times ``t < a`` read nothing and give the identity."""
+        (child,) = node.children
+        length = hi - lo + 1
+        ident = windows.identity(kind, self.dtype)
+        span = past_span(node, lo, hi)
+        if span is None:  # every window is empty
+            return self.full(length, ident)
+        v_lo, c_lo, c_hi = span
+        if v_lo == hi:  # one window: a plain reduction, fused with the child's computation
+            out = windows.reduce(self.evaluate(child, c_lo, c_hi, path + (0,)), kind,
+                                 keepdims=True)
+            return windows.pad_start(out, length, ident)
+        x = self.evaluate_stored(child, c_lo, c_hi, path + (0,))
+        valid = hi - v_lo + 1
+        if node.end is None:  # prefix min/max from time 0
+            head = x.shape[-1] - valid  # the times 0 .. v_lo - a - 1, in every window
+            out = windows.cumulative(x[:, head:], kind)
+            if head > 0:
+                out = windows.combine(kind)(windows.reduce(x[:, :head], kind, keepdims=True),
+                                            out)
+        else:
+            width = node.end - node.start + 1
+            x = windows.pad_start(x, valid + width - 1, ident)  # the times before 0
+            out = windows.sliding(x, width, kind)
+        return windows.pad_start(out, length, ident)
+
+    def _since(self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]) -> jax.Array:
+        return self._past_binary(node, lo, hi, path, negate=False)
+
+    def _trigger(self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...]) -> jax.Array:
+        return -self._past_binary(node, lo, hi, path, negate=True)
+
+    def _past_binary(
+        self, node: PlanNode, lo: int, hi: int, path: tuple[int, ...], negate: bool
+    ) -> jax.Array:
+        """Since of the operands (negated first for trigger, the dual): until on the
+        time-reversed operands. Reversed about ``hi``, ``t' in [t - b, t - a]`` becomes
+        ``[s + a, s + b]`` and ``[t', t]`` (strict ``(t', t]``) becomes ``[s, s']``
+        (``[s, s' - 1]``), until's windows and conventions."""
+        left_node, right_node = node.children
+        length = hi - lo + 1
+        span = past_span(node, lo, hi)
+        if span is None:
+            return self.full(length, -jnp.inf)
+        v_lo, e_lo, r_hi = span
+        right = self.evaluate_stored(right_node, e_lo, r_hi, path + (1,))
+        right = -right if negate else right
+        # strict: left is read on (t', t] only, so never at e_lo, and not at all for b = 0;
+        # evaluating exactly what is read keeps `covered` exact for NaN
+        left_lo = e_lo + 1 if self.strict else e_lo
+        if left_lo > hi or (self.strict and node.end == 0):
+            left = self.full(hi - e_lo + 1, jnp.inf)
+        else:
+            left = self.evaluate_stored(left_node, left_lo, hi, path + (0,))
+            left = -left if negate else left
+            left = windows.pad_start(left, hi - e_lo + 1, jnp.inf)
+        out = _until_arrays(jnp.flip(left, -1), jnp.flip(right, -1), node.start, node.end,
+                            hi - v_lo + 1, self.strict)
+        # the times t < a read nothing, not even the left operand they would hold: -inf
+        return windows.pad_start(jnp.flip(out, -1), length, -jnp.inf)
+
+
+def past_span(node: PlanNode, lo: int, hi: int) -> tuple[int, int, int] | None:
+    """``(v_lo, c_lo, c_hi)`` of a past ``node`` evaluated at the times ``lo..hi``: the first
+    time whose window ``[t - b, t - a]`` (clipped at 0) holds a sample, and the samples all
+    those windows read (of the operand; of the right operand of since/trigger, whose left
+    operand is read on ``[c_lo, hi]``); None when every window is empty (``hi < a``)."""
+    v_lo = max(lo, node.start)
+    if v_lo > hi:
+        return None
+    c_lo = 0 if node.end is None else max(0, v_lo - node.end)
+    return v_lo, c_lo, hi - node.start
 
 
 def until_reach(node: PlanNode, lo: int, hi: int, last: int) -> int | None:

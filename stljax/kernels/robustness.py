@@ -11,17 +11,27 @@ Semantics (the standard quantitative semantics; see `stljax.language.formula` an
     rho(l R[a,b] r, t)  = min over t' in [t+a, t+b] of
                               max(rho(r, t'), max over t'' in I of rho(l, t''))
 
-with ``I = [t, t']`` for ``until="inclusive"`` (stlcg; the default, DESIGN.md) and
-``I = [t, t'-1]`` for ``until="strict"`` (rtamt, stlpy). Release is the dual of until,
-``!(!l U !r)``, under the same convention.
+    rho(O[a,b] phi, t)  = max over t' in [max(0, t-b), t-a] of rho(phi, t')  (H: min)
+    rho(l S[a,b] r, t)  = max over t' in [max(0, t-b), t-a] of
+                              min(rho(r, t'), min over t'' in J of rho(l, t''))
+    rho(l trigger[a,b] r, t) = min over t' in [max(0, t-b), t-a] of
+                              max(rho(r, t'), max over t'' in J of rho(l, t''))
 
-Signal length. ``phi`` at time ``t`` reads samples up to ``t + horizon(phi)``; without
-``truncate`` a shorter signal is an error, and the trace holds the ``T - horizon(phi)`` times
-where robustness is defined. An unbounded operator (``end=None``) looks to the last time at
-which its operand is defined, ``T - 1 - horizon(operand)`` (for until: of both operands).
-With ``truncate=True`` every node is defined at every time ``0..T-1``: windows are clipped at
-the last sample, and an empty window gives the identity of its min/max (+inf for always and
-release, -inf for eventually and until).
+with ``I = [t, t']``, ``J = [t', t]`` for ``until="inclusive"`` (stlcg; the default,
+DESIGN.md) and ``I = [t, t'-1]``, ``J = [t'+1, t]`` for ``until="strict"`` (rtamt, stlpy).
+Release is the dual of until, ``!(!l U !r)``, and trigger the dual of since, under the same
+convention. A past window with ``end=None`` reaches back to time 0; an empty one (``t < a``)
+gives the identity of its min/max (-inf for once and since, +inf for historically and
+trigger), and reads nothing.
+
+Signal length. ``phi`` at time ``t`` reads samples up to ``t + horizon(phi)`` (past operators
+add no horizon: they read back to time 0 at most); without ``truncate`` a shorter signal is an
+error, and the trace holds the ``T - horizon(phi)`` times where robustness is defined. An
+unbounded future operator (``end=None``) looks to the last time at which its operand is
+defined, ``T - 1 - horizon(operand)`` (for until: of both operands). With ``truncate=True``
+every node is defined at every time ``0..T-1``: windows are clipped at the last sample, and an
+empty window gives the identity of its min/max (+inf for always and release, -inf for
+eventually and until).
 
 NaN. `robustness` is NaN for a trajectory with a NaN anywhere in it, also where no operator
 would propagate it: a NaN in a channel that a predicate reads makes the predicate NaN, and the
@@ -29,7 +39,8 @@ value of every maximal pointwise subtree (no temporal operator below) gets a ter
 or NaN when one of the channels its predicates do not read is NaN at that sample (nearly
 free: it reads the cache lines the predicates read anyway); the times no predicate reads are
 checked separately. Every evaluated value reaches the root through NaN-propagating min/max,
-which is why a strict until does not evaluate its left operand at the last ``t'``. In traces, NaN
+which is why a strict until (since) does not evaluate its left operand at the last (first)
+``t'``, nor at all for a window ``[0, 0]``. In traces, NaN
 propagates the same way, so a time whose evaluation reads a NaN sample is NaN. Infinite
 samples follow IEEE arithmetic. XLA:CPU's YNNPACK fusions drop NaN in min/max reductions
 (jaxlib 0.10), so the kernels are compiled without them (`_XLA_OPTIONS`), and reductions are
@@ -65,7 +76,7 @@ How the JAX kernels are fast (DESIGN.md, "Exact kernels"):
 * Demand-driven time ranges. Each node is evaluated only over the times its parents read,
   computed statically at trace time: at a single ``t`` a top-level always/eventually is a
   plain reduction over its window, and a predicate under ``F[150,200]`` is computed only on
-  ``[150, 200]``.
+  ``[150, 200]``; under ``O[2,5]`` at times ``lo..hi`` on ``[max(0, lo-5), hi-2]``.
 * Predicates as a fused product: each predicate slices the few channels it reads over its
   time range (strided slices that XLA fuses into the consumer, no copy of the signal) and
   combines them with its coefficients; this fuses with the min/max that follow into one pass
@@ -80,7 +91,11 @@ How the JAX kernels are fast (DESIGN.md, "Exact kernels"):
   branch's result is a buffer that the consumers read, which makes traces faster on XLA:CPU
   (docs/performance.md; `jax.lax.optimization_barrier` does not do this: XLA:CPU removes it
   before fusion). A `(B, L)` plane is 4x smaller than the signal it is computed from.
-* Windows and until in O(T) whatever the width (`stljax.kernels.windows`).
+* Windows and until in O(T) whatever the width (`stljax.kernels.windows`). A past window is
+  the same sliding window over its operand padded at the front with the identity (the times
+  before 0), or a prefix min/max when unbounded; since and trigger are until and release on
+  the time-reversed operands (reversal maps ``[t-b, t-a]`` to ``[s+a, s+b]`` and ``[t', t]``
+  to ``[s, s']``: until's windows and conventions).
 
 `robustness_fn` returns the kernel as a pure function of the signal, to be traced inside a
 caller's own `jax.jit` (which then decides the compiler options).
@@ -445,7 +460,8 @@ def robustness(
         t: evaluation time step, ``0 <= t``; without ``truncate`` the signal needs
             ``T >= t + horizon(formula) + 1`` samples.
         until: ``"inclusive"`` (left holds on ``[t, t']``, the default) or ``"strict"``
-            (left holds on ``[t, t'-1]``, as rtamt and stlpy); release follows the same.
+            (left holds on ``[t, t'-1]``, as rtamt and stlpy); release follows the same,
+            since and trigger too (left on ``[t', t]`` or ``[t'+1, t]``).
         truncate: use the truncated semantics (module doc) instead of requiring the horizon.
         engine: ``"auto"`` (default), ``"jax"``, ``"native"`` or ``"fused"`` (`ENGINES`,
             module doc); the values are the same.

@@ -114,6 +114,16 @@ def pad_end(x: jax.Array, length: int, value: float | jax.Array) -> jax.Array:
     return jnp.concatenate([x, fill], axis=-1)
 
 
+def pad_start(x: jax.Array, length: int, value: float | jax.Array) -> jax.Array:
+    """``x`` padded with ``value`` at the start of the last axis to ``length`` samples (its
+    last ``length`` samples when longer): a past window's times before 0."""
+    n = x.shape[-1]
+    if n >= length:
+        return x[..., n - length :]
+    fill = jnp.full(x.shape[:-1] + (length - n,), value, x.dtype)
+    return jnp.concatenate([fill, x], axis=-1)
+
+
 def shift_right(x: jax.Array, value: float | jax.Array) -> jax.Array:
     """``x`` moved one step later along the last axis, ``value`` entering at the start."""
     fill = jnp.full(x.shape[:-1] + (1,), value, x.dtype)
