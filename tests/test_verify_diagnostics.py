@@ -15,9 +15,13 @@ from hypothesis import strategies as st
 
 from stljax.language.formula import Always
 from stljax.language.formula import Eventually
+from stljax.language.formula import Historically
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import Until
 from stljax.language.horizon import horizon
 from stljax.verification.diagnostics import critical_predicates
@@ -56,9 +60,9 @@ def _check_chain(formula, signals, result, t, until, dtype):
 
 @settings(max_examples=examples(14), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    formula=formulas(n_channels=3, max_leaves=8, max_end=5),
+    formula=formulas(n_channels=3, max_leaves=8, max_end=5, past=True),
     extra=st.integers(0, 3),
-    t=st.integers(0, 2),
+    t=st.integers(0, 6),
     seed=st.integers(0, 2**32 - 1),
     until=st.sampled_from(UNTIL_CONVENTIONS),
     dtype=st.sampled_from([np.float64, np.float32]),
@@ -91,6 +95,32 @@ def test_binary_and_nested_operators(formula, until):
     signals = rng.normal(size=(40, horizon(formula) + 4, 2))
     result = verify(formula, signals, until=until)
     _check_chain(formula, signals, result, 0, until, np.float64)
+
+
+P0, P1 = Predicate((0,), (1.0,), 0.0), Predicate((1,), (1.0,), 0.5)
+
+
+@pytest.mark.parametrize("until", UNTIL_CONVENTIONS)
+@pytest.mark.parametrize(
+    "formula",
+    [
+        Since(P0, P1, 1, 4),
+        Trigger(P0, P1, 0, 3),
+        Not(Since(P0, Predicate((1,), (-1.0,), 0.5), 0, None)),
+        Always(Since(P0, P1, 0, 2), 1, 3),  # a past window at a time per trajectory
+        Eventually(Trigger(P0, P1, 2, None), 0, 3),
+        Historically(Once(Predicate((0, 1), (1.0, -2.0), 0.1), 0, 2), 1, 3),
+        Once(P0 & P1, 3, 9),  # empty windows before time 3
+        Always(Once(Eventually(P0, 0, 1), 2, 4) | Historically(P1, 6, None), 0, 4),
+    ],
+    ids=str,
+)
+@pytest.mark.parametrize("t", [2, 7])
+def test_past_operators(formula, until, t):
+    rng = np.random.default_rng(12)
+    signals = np.round(rng.normal(size=(40, t + horizon(formula) + 3, 2)), 1)  # ties
+    result = verify(formula, signals, t=t, until=until)
+    _check_chain(formula, signals, result, t, until, np.float64)
 
 
 def test_critical_function_matches_verify():

@@ -3,9 +3,10 @@
 Robustness is built from min, max and negation only, so its value is always plus or minus the
 value of one predicate at one time step. Starting at the root at the evaluation time, each node
 passes the decision down to the operand (``&``, ``|``, ``->``) or the time step in its window
-(``G``, ``F``, ``U``, ``R``) that attains its min or max, until a predicate is reached. A
-negation changes the sign, not the choice. The predicate found, with the negations on its path
-folded in, is a predicate of the negation normal form (`stljax.language.formula.nnf`), so that
+(``G``, ``F``, ``U``, ``R`` and the past ``O``, ``H``, ``S``, ``trigger``) that attains its min
+or max, until a predicate is reached. A negation changes the sign, not the choice. The
+predicate found, with the negations on its path folded in, is a predicate of the negation
+normal form (`stljax.language.formula.nnf`), so that
 
     rho(phi, s, t) == critical_predicates(phi)[k](s[critical_time])
 
@@ -13,17 +14,17 @@ exactly, where ``critical_predicates(phi)`` are the predicates of ``nnf(phi)``: 
 under a negation appears negated, i.e. as the inequality that is violated or satisfied.
 
 `critical_at` computes the robustness and the chain in one pass. From the root at the static
-evaluation time, boolean nodes combine their operands; an always/eventually over a pointwise
-operand (no temporal operator below: the common top-level case) is searched on the samples of
-its window directly (`stljax.kernels.window_extreme`: its min/max and first arg-min/arg-max fused
-with
-the predicates, no trace written); any other subtree (until, release, nested temporal
-operators) reuses the kernel's own evaluation (`stljax.kernels.robustness`: `build_plan` and
-``_evaluate(..., record=True)``, which returns the trace of every node over the times its
-parent reads), and `critical_chain` walks it once, vectorised over the batch, with masks,
-arg-min/arg-max and gathers. No Python loop runs over trajectories or time steps. Ties go to
-the first operand and the earliest time step. A constant ``true``/``false`` that decides the
-value gives index -1.
+evaluation time, boolean nodes combine their operands; an always/eventually (or a
+once/historically) over a pointwise operand (no temporal operator below: the common top-level
+case) is searched on the samples of its window directly (`stljax.kernels.window_extreme`: its
+min/max and first arg-min/arg-max fused with the predicates, no trace written); any other
+subtree (until, release, since, trigger, nested temporal operators) reuses the kernel's own
+evaluation (`stljax.kernels.robustness`: `build_plan` and ``_evaluate(..., record=True)``,
+which returns the trace of every node over the times its parent reads), and `critical_chain`
+walks it once, vectorised over the batch, with masks, arg-min/arg-max and gathers. No Python
+loop runs over trajectories or time steps. Ties go to the first operand and the earliest time
+step. A constant ``true``/``false`` that decides the value, or an empty window (a past window
+before time 0) whose identity does, gives index -1.
 """
 
 from __future__ import annotations
@@ -245,6 +246,16 @@ def _visit_at(node: PlanNode, signal, weights, bounds, tau: int, strict: bool, l
         hi = signal.shape[1] - 1 if node.end is None else tau + node.end
         return window_extreme(child, signal, weights, bounds, tau + node.start, hi,
                               smallest=kind == "always", locate=locate)
+    if kind in ("once", "historically") and child.pointwise:
+        smallest = kind == "historically"
+        if tau < node.start:  # an empty window: the identity decides
+            value = jnp.full((batch,), jnp.inf if smallest else -jnp.inf, signal.dtype)
+            if not locate:
+                return value, None, None
+            return value, jnp.full((batch,), tau, jnp.int32), jnp.full((batch,), -1, jnp.int32)
+        lo = 0 if node.end is None else max(0, tau - node.end)
+        return window_extreme(child, signal, weights, bounds, lo, tau - node.start,
+                              smallest=smallest, locate=locate)
     # The general case: the kernel's traces of this subtree, and the chain through them.
     root, record = _evaluate(node, signal, weights, bounds, tau, tau, strict=strict,
                              truncate=False, record=locate)
@@ -330,9 +341,11 @@ class _Chain:
         if kind == "pred":
             return self.times(tau), jnp.full((self.batch,), node.index, jnp.int32)
         children = [path + (i,) for i in range(len(node.children))]
-        needed = children[1:] if kind in ("until", "release") else children
+        binary = kind in ("until", "release", "since", "trigger")
+        needed = children[1:] if binary else children
         if any(child not in self.record for child in needed):
-            # An empty window (truncated semantics only): the identity decided.
+            # Every window empty (truncated semantics, or a past window before time 0):
+            # the identity decided.
             return self.times(tau), jnp.full((self.batch,), -1, jnp.int32)
         if kind == "not":
             return self.visit(node.children[0], children[0], tau)
@@ -346,6 +359,10 @@ class _Chain:
             return _select(found, pick)
         if kind in ("always", "eventually"):
             return self.unary(node, children[0], tau)
+        if kind in ("once", "historically"):
+            return self.past_unary(node, children[0], tau)
+        if kind in ("since", "trigger"):
+            return self.past_binary(node, path, self.times(tau))
         return self.binary(node, path, self.times(tau))
 
     @staticmethod
@@ -371,6 +388,89 @@ class _Chain:
         masked = jnp.where(window, trace, identity)
         position = _first_extreme(masked, window, tau + node.start - lo, smallest=smallest)
         return self.visit(node.children[0], child, lo + position)
+
+    @staticmethod
+    def past_window(node: PlanNode, times: jax.Array, tau: jax.Array) -> jax.Array:
+        """``(B, L)`` mask of ``[tau - end, tau - start]`` (from 0 if unbounded; the recorded
+        times are never negative)."""
+        before = times <= (tau - node.start)[:, None]
+        if node.end is None:
+            return before
+        return before & (times >= (tau - node.end)[:, None])
+
+    def past_unary(self, node: PlanNode, child: tuple[int, ...], tau: Time):
+        """Once / historically: the first time of the window's max / min."""
+        smallest = node.kind == "historically"
+        lo, trace, times = self.trace(child)
+        a, b = node.start, node.end
+        if isinstance(tau, int):  # one window for every trajectory: a static slice
+            if tau < a:  # empty: the identity decided
+                return self.times(tau), jnp.full((self.batch,), -1, jnp.int32)
+            start = (0 if b is None else max(0, tau - b)) - lo
+            position = _arg_extreme(trace[:, start : tau - a - lo + 1], smallest=smallest)
+            return self.visit(node.children[0], child, lo + start + position)
+        identity = jnp.asarray(jnp.inf if smallest else -jnp.inf, trace.dtype)
+        window = self.past_window(node, times, tau)
+        masked = jnp.where(window, trace, identity)
+        first = jnp.zeros_like(tau) if b is None else jnp.maximum(tau - b, 0)
+        position = _first_extreme(masked, window, first - lo, smallest=smallest)
+        position = jnp.clip(position, 0, trace.shape[1] - 1)  # an empty window's stand-in
+        time, occurrence = self.visit(node.children[0], child, lo + position)
+        return _unless_empty(tau < a, tau, time, occurrence)
+
+    def past_binary(self, node: PlanNode, path: tuple[int, ...], tau: jax.Array):
+        """Since: max over t' of min(right(t'), min of left over [t', tau]); trigger: dual."""
+        is_since = node.kind == "since"
+        left_path, right_path = path + (0,), path + (1,)
+        lo, trace = self.record[path]
+        grid_lo, right = self.record[right_path]  # the first time any window reaches
+        grid_hi = lo + trace.shape[1] - 1  # the node's last time: left is read up to it
+        dtype = right.dtype
+        outer = jnp.asarray(-jnp.inf if is_since else jnp.inf, dtype)  # the max's (min's) identity
+        inner = -outer
+        # Both operands on the grid grid_lo..grid_hi. The kernel may evaluate left over a
+        # shorter range (strict: never at grid_lo) or not at all: the missing times are never
+        # read.
+        right = _on_grid(right, grid_lo, grid_lo, grid_hi, outer)
+        has_left = left_path in self.record
+        if has_left:
+            left_lo, left = self.record[left_path]
+            left = _on_grid(left, left_lo, grid_lo, grid_hi, inner)
+        else:
+            left = jnp.full(right.shape, inner, dtype)
+        times = grid_lo + jnp.arange(grid_hi - grid_lo + 1, dtype=jnp.int32)[None, :]
+        until_tau = times <= tau[:, None]
+        held = jnp.where(until_tau, left, inner)
+        held = (lax.cummin(held, axis=1, reverse=True) if is_since
+                else lax.cummax(held, axis=1, reverse=True))
+        if self.strict:  # left over [t' + 1, tau]
+            held = jnp.concatenate([held[:, 1:], jnp.full((held.shape[0], 1), inner, dtype)],
+                                   axis=1)
+        combined = jnp.minimum(right, held) if is_since else jnp.maximum(right, held)
+        window = self.past_window(node, times, tau)
+        masked = jnp.where(window, combined, outer)
+        first = jnp.zeros_like(tau) if node.end is None else jnp.maximum(tau - node.end, 0)
+        first = jnp.clip(first - grid_lo, 0, times.shape[1] - 1)
+        position = _first_extreme(masked, window, first, smallest=not is_since)
+        right_at = jnp.take_along_axis(right, position[:, None], axis=1)[:, 0]
+        held_at = jnp.take_along_axis(held, position[:, None], axis=1)[:, 0]
+        right_decides = right_at <= held_at if is_since else right_at >= held_at
+        best = grid_lo + position
+        empty = tau < node.start
+        time, occurrence = self.visit(node.children[1], right_path, best)
+        if has_left:
+            first_held = best + 1 if self.strict else best
+            span = (times >= first_held[:, None]) & until_tau
+            left_masked = jnp.where(span, left, inner)
+            start = jnp.clip(first_held - grid_lo, 0, times.shape[1] - 1)
+            left_position = _first_extreme(left_masked, span, start, smallest=is_since)
+            left_lo = self.record[left_path][0]
+            left_best = jnp.where(right_decides, tau, grid_lo + left_position)
+            left_best = jnp.clip(left_best, left_lo, grid_hi)  # a stand-in where not chosen
+            from_left = self.visit(node.children[0], left_path, left_best)
+            time, occurrence = _select([from_left, (time, occurrence)],
+                                       right_decides.astype(jnp.int32))
+        return _unless_empty(empty, tau, time, occurrence)
 
     def binary(self, node: PlanNode, path: tuple[int, ...], tau: jax.Array):
         """Until: max over t' of min(right(t'), min of left over [tau, t']); release: dual."""
@@ -416,6 +516,13 @@ class _Chain:
         left_best = jnp.where(right_decides, tau, lo + left_position)
         from_left = self.visit(node.children[0], left_path, left_best)
         return _select([from_left, from_right], right_decides.astype(jnp.int32))
+
+
+def _unless_empty(empty: jax.Array, tau: jax.Array, time: jax.Array, occurrence: jax.Array
+                  ) -> tuple[jax.Array, jax.Array]:
+    """``(time, occurrence)``, but ``(tau, -1)`` where the window is empty (the identity
+    decided)."""
+    return jnp.where(empty, tau, time), jnp.where(empty, -1, occurrence)
 
 
 def _on_grid(trace: jax.Array, lo: int, grid_lo: int, grid_hi: int, fill: jax.Array) -> jax.Array:
