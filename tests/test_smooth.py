@@ -115,7 +115,7 @@ def test_golden_sliding_trace_equals_direct_window_sums():
 
 @settings(max_examples=examples(7), deadline=None)
 @given(
-    formula=formulas(max_leaves=8, max_end=5),
+    formula=formulas(max_leaves=8, max_end=5, past=True),
     seed=st.integers(0, 2**31 - 1),
     T=st.integers(1, 24),
     beta=st.sampled_from([2.0, 20.0, 300.0]),
@@ -143,7 +143,7 @@ def test_within_bound_and_sound_below_exact(formula, seed, T, beta, until_conven
 
 
 @settings(max_examples=examples(5), deadline=None)
-@given(formula=formulas(max_leaves=6, max_end=3, allow_unbounded=False),
+@given(formula=formulas(max_leaves=6, max_end=3, allow_unbounded=False, past=True),
        seed=st.integers(0, 2**31 - 1))
 def test_exact_kernel_agrees_with_reference_at_large_beta(formula, seed):
     T = horizon(formula) + 4

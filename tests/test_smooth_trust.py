@@ -71,7 +71,8 @@ def _retune(node: Formula, x: np.ndarray, rng: np.random.Generator) -> Formula:
     return node  # true, false
 
 
-def _check_sound_below_exact(formula, seed, beta, until, truncate, dtype):
+def _check_sound_below_exact(formula, seed, beta, until, truncate, dtype,
+                             engines=("jax", "native")):
     rng = np.random.default_rng(seed)
     T = 8 if truncate else horizon(formula) + 3
     x = rng.normal(scale=rng.choice([1.0, 30.0]), size=(3, T, 3)).astype(dtype)
@@ -79,7 +80,7 @@ def _check_sound_below_exact(formula, seed, beta, until, truncate, dtype):
     kw = dict(until=until, truncate=truncate)
     sound = np.asarray(smooth_robustness_trace(formula, x, beta=beta, sound=True, **kw))
     assert sound.dtype == dtype
-    for engine in ("jax", "native"):
+    for engine in engines:
         exact = np.asarray(robustness_trace(formula, x, engine=engine, **kw))
         assert (sound <= exact).all(), (engine, (sound - exact).max())
         assert not ((sound > 0) & (exact <= 0)).any()
@@ -107,6 +108,18 @@ def test_sound_smooth_below_exact_on_random_float32_cases(formula, seed, beta, u
 def test_sound_smooth_below_exact_on_random_float64_cases(formula, seed, beta, until, truncate):
     with jax.enable_x64(True):
         _check_sound_below_exact(formula, seed, beta, until, truncate, np.float64)
+
+
+# The past-time operators, against the JAX kernels (the CPU engines' own tests cover theirs)
+_PAST_CASES = dict(_CASES, formula=formulas(max_leaves=6, max_end=4, past=True))
+
+
+@settings(max_examples=examples(10), deadline=None)
+@given(**_PAST_CASES, dtype=st.sampled_from([np.float32, np.float64]))
+def test_sound_smooth_below_exact_on_random_past_cases(formula, seed, beta, until, truncate,
+                                                       dtype):
+    with jax.enable_x64(dtype == np.float64):
+        _check_sound_below_exact(formula, seed, beta, until, truncate, dtype, engines=("jax",))
 
 
 # ---------------------------------------------------------------------------------------------

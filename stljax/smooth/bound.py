@@ -13,10 +13,15 @@ down by ``log(k)/beta``) in ``[max - log(k)/beta, max]``, and the soft min in
     e(G[a,b] / F[a,b] phi)         = e(phi) + log(n)/beta,  n = b - a + 1 (unbounded: T - a)
     e(l U[a,b] r), e(l R[a,b] r)   = max(e(l), e(r)) + c_until/beta
 
+and the same for the past-time operators (``O``/``H`` as ``F``/``G``, since/trigger as
+until/release): their windows ``[t - b, t - a]`` have the same sizes, clipped at time 0 instead
+of at the end of the signal (an unbounded one holds at most ``T - a`` samples),
+
 where ``c_until = log(a + n + 1) + log(n)`` (strict: ``log(a + n) + log(n)``): soft until is
 the direct definition (`stljax.smooth.windows.soft_until`), an outer log-sum-exp over the
 ``n`` witness times ``t'`` (``n = b - a + 1``, or ``T - a`` for an unbounded window) of an
-inner one over ``right(t')`` and the ``a + n`` (at most) samples of ``left`` on ``[t, t']``.
+inner one over ``right(t')`` and the ``a + n`` (at most) samples of ``left`` on ``[t, t']``
+(since: ``[t', t]``).
 
 So ``C(phi, T) = beta * bound`` is a sum of logarithms of window widths along the worst
 root-to-leaf path: ``O(depth · log T)``. The bound holds at every evaluation time, for both
@@ -46,9 +51,13 @@ from stljax.language.formula import And
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
 from stljax.language.formula import Formula
+from stljax.language.formula import Historically
+from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 from stljax.language.formula import nnf
@@ -87,10 +96,10 @@ def smooth_error_constant(formula: Formula, T: int, *, until: str = "inclusive")
             value = 0.0
         elif isinstance(node, And | Or):
             value = max(walk(op) for op in node.operands) + _log(len(node.operands))
-        elif isinstance(node, Always | Eventually):
+        elif isinstance(node, Always | Eventually | Once | Historically):
             n = (node.end - node.start + 1) if node.end is not None else T - node.start
             value = walk(node.child) + _log(min(n, T))
-        elif isinstance(node, Until | Release):
+        elif isinstance(node, Until | Release | Since | Trigger):
             value = max(walk(node.left), walk(node.right)) + until_constant(
                 node.start, node.end, T, strict=strict)
         else:
@@ -174,9 +183,9 @@ def rounding_constants(plan: PlanNode, T: int, strict: bool) -> RoundingConstant
             return c + _log(k), n + k + 3, width
         w = (node.end - node.start + 1) if node.end is not None else T - node.start
         w = max(min(w, T), 1)
-        if node.kind in ("always", "eventually"):
+        if node.kind in ("always", "eventually", "once", "historically"):
             return c + _log(w), n + w + 4, width
-        if node.kind in ("until", "release"):
+        if node.kind in ("until", "release", "since", "trigger"):
             reach = T if node.end is None else min(node.end, T)
             return (c + until_constant(node.start, node.end, T, strict=strict),
                     n + reach + 8, width)

@@ -26,15 +26,18 @@ sup norm and adds at most ``log(k)/beta``, so
     bound(phi) = C(phi, T) / beta,   C = max over root-to-leaf paths of sum log(k_op),
 
 with ``k_op`` the number of terms of each operation on the path: ``log(n)`` for an n-ary
-and/or, ``log(width)`` for always/eventually, ``log(b + 2) + log(b - a + 1)`` for until and
-release over ``[a, b]`` (see `stljax.smooth.bound`). Both variants converge to the exact
-robustness as ``beta → ∞``, uniformly at rate ``1/beta``.
+and/or, ``log(width)`` for always/eventually/once/historically, ``log(b + 2) + log(b - a + 1)``
+for until, release, since and trigger over ``[a, b]`` (see `stljax.smooth.bound`). Both
+variants converge to the exact robustness as ``beta → ∞``, uniformly at rate ``1/beta``.
 
 Every operator, until and release included, is the log-sum-exp over exactly the terms of its
 exact min/max: soft until is ``smax over t' of smin(right(t'), smin left[t..t'])``
-(`stljax.smooth.windows`), so the value at a time is the same whichever times are evaluated
-(``trace[t]`` equals the value at ``t``). Windows cost O(T) whatever their width; until costs
-O(L w) for L evaluation times and w witness times (O(w) at the single time a planner needs).
+(`stljax.smooth.windows`), and the past-time operators are the same windows over
+``[t - b, t - a]`` clipped at 0 (since and trigger: soft until and release on the
+time-reversed operands, as in the exact kernels), so the value at a time is the same
+whichever times are evaluated (``trace[t]`` equals the value at ``t``). Windows cost O(T)
+whatever their width; until costs O(L w) for L evaluation times and w witness times (O(w) at
+the single time a planner needs).
 
 ``beta`` is data (a traced scalar): annealing it does not recompile. It may be any positive
 number in the range `beta_range` of the computation dtype (up to its largest finite value):
@@ -69,6 +72,7 @@ from stljax.dtypes import needs_local_x64
 from stljax.dtypes import x64_for
 from stljax.errors import SignalError
 from stljax.kernels.evaluation import _predicate_arrays
+from stljax.kernels.evaluation import past_span
 from stljax.kernels.evaluation import until_reach
 from stljax.kernels.robustness import UNTIL_CONVENTIONS
 from stljax.kernels.robustness import PlanNode
@@ -78,6 +82,7 @@ from stljax.kernels.robustness import _check_time
 from stljax.kernels.robustness import _check_time_range
 from stljax.kernels.robustness import _computation_dtype
 from stljax.kernels.robustness import build_plan
+from stljax.kernels.windows import pad_start
 from stljax.language.formula import Formula
 from stljax.language.formula import Predicate
 from stljax.language.formula import check_channels
@@ -232,6 +237,63 @@ class _SoftEvaluator:
         left = self.evaluate(left_node, lo, e_hi)
         right = self.evaluate(right_node, lo + a, e_hi)
         return _soft_until_arrays(left, right, a, b, length, self.strict, self.ops, outer)
+
+    # -- past windows [t - b, t - a] clipped at 0 (the exact evaluator's time ranges) ---------
+
+    def _once(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._past_unary(node, lo, hi, "max")
+
+    def _historically(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._past_unary(node, lo, hi, "min")
+
+    def _past_unary(self, node: PlanNode, lo: int, hi: int, kind: sw.Kind) -> jax.Array:
+        (child,) = node.children
+        ops = self.ops
+        length = hi - lo + 1
+        ident = sw.identity(kind, self.flat.dtype)
+        span = past_span(node, lo, hi)
+        if span is None:  # every window is empty
+            return self.full(length, ident)
+        v_lo, c_lo, c_hi = span
+        x = self.evaluate(child, c_lo, c_hi)
+        if v_lo == hi:
+            return pad_start(ops.reduce(x, kind), length, ident)
+        valid = hi - v_lo + 1
+        counts = np.arange(v_lo, hi + 1) - node.start + 1  # the samples of [0, t - a]
+        if node.end is None:  # prefix soft min/max from time 0
+            head = x.shape[-1] - valid
+            out = sw.lse_cumulative(x[:, head:], kind, ops.beta)
+            if head > 0:
+                out = sw.lse2(sw.lse_reduce(x[:, :head], kind, ops.beta), out, kind, ops.beta)
+        else:
+            width = node.end - node.start + 1
+            counts = np.minimum(counts, width)
+            x = pad_start(x, valid + width - 1, ident)  # the times before 0
+            out = sw.lse_sliding(x, width, kind, ops.beta)
+        return pad_start(ops.finish(out, kind, counts), length, ident)
+
+    def _since(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._past_binary(node, lo, hi, "max")
+
+    def _trigger(self, node: PlanNode, lo: int, hi: int) -> jax.Array:
+        return self._past_binary(node, lo, hi, "min")
+
+    def _past_binary(self, node: PlanNode, lo: int, hi: int, outer: sw.Kind) -> jax.Array:
+        """Soft since (trigger): soft until (release) on the time-reversed operands, as in
+        the exact evaluator (the same terms in each log-sum-exp)."""
+        left_node, right_node = node.children
+        length = hi - lo + 1
+        ident = sw.identity(outer, self.flat.dtype)
+        span = past_span(node, lo, hi)
+        if span is None:
+            return self.full(length, ident)
+        v_lo, e_lo, r_hi = span
+        # left at e_lo is never read when strict (the reversed until never reaches it)
+        left = jnp.flip(self.evaluate(left_node, e_lo, hi), -1)
+        right = jnp.flip(self.evaluate(right_node, e_lo, r_hi), -1)
+        out = _soft_until_arrays(left, right, node.start, node.end, hi - v_lo + 1, self.strict,
+                                 self.ops, outer)
+        return pad_start(jnp.flip(out, -1), length, ident)
 
 
 def _soft_until_arrays(
