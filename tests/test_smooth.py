@@ -22,9 +22,13 @@ from stljax.kernels.robustness import robustness_trace
 from stljax.language.formula import Always
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
+from stljax.language.formula import Historically
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 from stljax.language.formula import always
@@ -86,8 +90,39 @@ def test_golden_until_is_the_direct_definition():
     np.testing.assert_allclose(got, smin(sound_terms), rtol=1e-12)
 
 
+def test_golden_past_operators_are_the_direct_definitions():
+    # at t = 3: O[1,3] over t' = 0..2; (s0 >= 0.5) S[0,2] (s1 >= 0) over t' = 1..3
+    x = np.array([[0.9, 0.4], [1.0, -1.0], [0.8, 0.2], [0.3, 1.0]])
+    beta = 4.0
+    l, r = x[:, 0] - 0.5, x[:, 1]
+
+    def smin(values):
+        return -_lse(-np.asarray(values), beta)
+
+    got = smooth_robustness(Once(P0, 1, 3), x, 3, beta=beta)
+    np.testing.assert_allclose(got, _lse(l[0:3], beta), rtol=1e-12)
+    got = smooth_robustness(Historically(P0, 1, 3), x, 3, beta=beta, sound=True)
+    np.testing.assert_allclose(got, smin(l[0:3]), rtol=1e-12)
+    got = smooth_robustness(Once(P0), x, 3, beta=beta, sound=True)
+    np.testing.assert_allclose(got, _lse(l, beta) - np.log(4) / beta, rtol=1e-12)
+    assert float(smooth_robustness(Once(P0, 4, 6), x, 3, beta=beta)) == -np.inf  # empty
+    terms = [smin(np.concatenate([[r[k]], l[k:4]])) for k in (1, 2, 3)]
+    got = smooth_robustness(Since(P0, P1, 0, 2), x, 3, beta=beta)
+    np.testing.assert_allclose(got, _lse(terms, beta), rtol=1e-12)
+    strict_terms = [smin(np.concatenate([[r[k]], l[k + 1 : 4]])) for k in (1, 2, 3)]
+    got = smooth_robustness(Since(P0, P1, 0, 2), x, 3, beta=beta, until="strict")
+    np.testing.assert_allclose(got, _lse(strict_terms, beta), rtol=1e-12)
+    # Trigger is the dual: smin over t' of smax(r(t'), l[t'..3]), sound shift log(count).
+    sound_terms = [_lse(np.concatenate([[r[k]], l[k:4]]), beta) - np.log(5 - k) / beta
+                   for k in (1, 2, 3)]
+    got = smooth_robustness(Trigger(P0, P1, 0, 2), x, 3, beta=beta, sound=True)
+    np.testing.assert_allclose(got, smin(sound_terms), rtol=1e-12)
+
+
 @pytest.mark.parametrize("spec", [
     until(P0, P1, 1, 4) & Release(P0, P1, 2, 6), eventually(until(P1, P0, 0, None), 1, 5),
+    Since(P0, P1, 1, 4) & Trigger(P0, P1, 2, 6), Once(Since(P1, P0, 0, None), 1, 5)
+    | Historically(eventually(P0, 0, 2), 2, 9),
 ])
 def test_value_at_a_time_equals_the_trace_entry(spec):
     x = np.random.default_rng(0).normal(size=(2, 20, 2))

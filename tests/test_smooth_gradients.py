@@ -10,8 +10,12 @@ import numpy as np
 import pytest
 
 from stljax.language.formula import FalseF
+from stljax.language.formula import Historically
+from stljax.language.formula import Once
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import always
 from stljax.language.formula import eventually
@@ -110,6 +114,63 @@ def test_translation_gradient_sums_to_one_at_huge_beta_and_wide_windows(spec, T,
         assert np.isfinite(g).all()
         np.testing.assert_allclose(g.sum(), 1.0, rtol=1e-9)
         assert (g >= -1e-12).all()  # monotone in every sample
+
+
+PAST = {
+    "past-windows": Historically(P0 | P1, 0, 4) & Once(P01, 2, 9),
+    "since": Since(P0, P1, 1, 5) | Trigger(P1, P01, 0, 3),
+    "past-unbounded": Since(P1, P0, 0, None) & Historically(eventually(P01, 0, 2)),
+    "mixed": ~Once(always(P0, 0, 2), 0, 4) | until(Historically(P01, 1, 3), ~P1, 2, 4),
+}
+
+
+@pytest.mark.parametrize(("name", "sound", "until_convention"), [
+    ("past-windows", False, "inclusive"), ("past-windows", True, "strict"),
+    ("since", False, "inclusive"), ("since", True, "strict"),
+    ("past-unbounded", True, "inclusive"), ("mixed", False, "strict"),
+])
+def test_past_gradient_equals_finite_differences(name, sound, until_convention):
+    spec = PAST[name]
+    x = jnp.asarray(np.random.default_rng(8).normal(size=(16, 2)))
+    value, grad = _value_and_grad(spec, sound=sound, until=until_convention, t=9)
+    beta = jnp.asarray(4.0)
+    g = np.asarray(grad(x, beta))
+    assert np.abs(g[:9]).sum() > 0  # the past is read
+    h = 1e-6
+    eye = np.eye(x.size).reshape((x.size,) + x.shape)
+    plus = jax.vmap(lambda e: value(x + h * e, beta))(jnp.asarray(eye))
+    minus = jax.vmap(lambda e: value(x - h * e, beta))(jnp.asarray(eye))
+    fd = np.asarray((plus - minus) / (2 * h)).reshape(x.shape)
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-7)
+
+
+def test_past_gradients_finite_under_masks_and_ties():
+    # Past windows before time 0 are empty (+-inf identities) or padded at the front; ties
+    # everywhere at huge beta. Nothing of it may leak NaN into the gradient.
+    spec = (Once(P0, 3, 12) | FalseF()) & (Historically(P1, 2, 30) | TrueF()) & (
+        Since(P0, P1, 2, 9) | Trigger(P1, P0, 1, 7)) & Historically(Once(P0, 0, 3), 5, None)
+    for t, truncate in ((1, True), (9, False)):
+        value_fn, grad_fn = _value_and_grad(spec, truncate=truncate, t=t)
+        for x in (np.random.default_rng(1).normal(size=(10, 2)), np.full((10, 2), 0.3)):
+            for beta in (0.5, 30.0, 1e4):
+                value = float(value_fn(jnp.asarray(x), jnp.asarray(beta)))
+                g = np.asarray(grad_fn(jnp.asarray(x), jnp.asarray(beta)))
+                assert not np.isnan(value)
+                assert np.isfinite(g).all()
+
+
+@pytest.mark.parametrize("sound", [False, True])
+def test_past_translation_gradient_sums_to_one_at_huge_beta(sound):
+    # as test_translation_gradient_sums_to_one_at_huge_beta_and_wide_windows, for past windows
+    spec = Historically(Once(Q, 0, 150), 0, 100) | Once(Historically(R, 0, 250), 3) | Since(
+        R, Q, 0, None)
+    _, grad_fn = _value_and_grad(spec, sound=sound, t=299)
+    x = jnp.asarray(np.random.default_rng(2).normal(size=(300, 1)))
+    for beta in (1.0, 1e4):
+        g = np.asarray(grad_fn(x, jnp.asarray(beta)))
+        assert np.isfinite(g).all()
+        np.testing.assert_allclose(g.sum(), 1.0, rtol=1e-9)
+        assert (g >= -1e-12).all()
 
 
 def test_gradient_with_respect_to_beta_is_finite():
