@@ -9,7 +9,10 @@ import pytest
 from stljax.kernels.robustness import robustness
 from stljax.language.formula import Always
 from stljax.language.formula import Eventually
+from stljax.language.formula import Historically
+from stljax.language.formula import Once
 from stljax.language.formula import Predicate
+from stljax.language.formula import Since
 from stljax.language.formula import always
 from stljax.language.formula import eventually
 from stljax.language.formula import until
@@ -50,6 +53,20 @@ def test_golden_values_status_and_diagnostics():
     assert result.satisfied.tolist() == [True, False, False]
     assert result.boundary.tolist() == [False, False, True]
     assert result.violated.tolist() == [False, True, False]
+
+
+def test_past_formula_golden_values_and_diagnostics():
+    # at t = 3: H[0,2] reads s[0] at 1..3, O[1,3] reads s[1] at 0..2 (ties: the earliest)
+    spec = Historically(S0, 0, 2) & Once(S1, 1, 3)
+    result = verify(spec, GOLDEN, t=3)
+    np.testing.assert_array_equal(result.robustness, [0.5, -0.5, 1.0])
+    np.testing.assert_array_equal(result.robustness,
+                                  np.asarray(robustness(spec, GOLDEN, 3, engine="jax")))
+    np.testing.assert_array_equal(result.critical_time, [3, 1, 1])
+    predicates = critical_predicates(spec)
+    assert [predicates[k] for k in result.critical_predicate] == [S0, S1, S0]
+    assert result.requirements.length == 4  # past operators add no horizon
+    assert (verify(spec, GOLDEN, t=4).invalid == Invalid.TOO_SHORT).all()
 
 
 def test_boundary_is_not_satisfied_in_the_summary():
@@ -147,8 +164,9 @@ def _random_ragged(rng, count, lengths, width=2):
 
 @pytest.mark.parametrize(
     "spec",
-    [SPEC, eventually(S1, 1, 2), until(S0, S1, 0, 3), Always(S0 | S1, 2, None)],
-    ids=["unbounded", "bounded", "until", "always-from-2"],
+    [SPEC, eventually(S1, 1, 2), until(S0, S1, 0, 3), Always(S0 | S1, 2, None),
+     eventually(Since(S0, S1, 0, None), 1, 3)],
+    ids=["unbounded", "bounded", "until", "always-from-2", "since"],
 )
 def test_ragged_list_gives_the_same_results_as_one_call_per_trajectory(spec):
     rng = np.random.default_rng(3)
