@@ -133,6 +133,22 @@ def test_python_loop_baseline_matches_the_compiled_loop(reach_avoid):
     np.testing.assert_allclose(compiled, looped, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow
+def test_past_time_spec_is_planned(reach_avoid):
+    # reach the goal and stay there for three steps: H[0,2] under F, through the smooth
+    # kernels' past windows
+    spec = "G[0,T] !((x, y) in obstacle) & F[2,T] H[0,2] ((x, y) in goal)"
+    scenario = replace(reach_avoid, spec=spec).with_constants(T=13)
+    opts = GradientOptions(restarts=16, iterations=300, check_every=50)
+    plan = plan_gradient(scenario, options=opts)
+    exact = float(robustness(scenario.formula, plan.signal, engine="jax"))
+    assert plan.exact_rho == pytest.approx(exact, abs=1e-12)
+    assert plan.satisfied and plan.info["sound_rho"] <= plan.exact_rho
+    goal = scenario.regions["goal"]
+    inside = np.all(plan.signal[:, :2] @ np.asarray(goal.normals).T <= goal.offsets, axis=1)
+    assert any(inside[k : k + 3].all() for k in range(len(inside) - 2))
+
+
 def test_errors_are_clear(reach_avoid):
     with pytest.raises(ValueError, match="restarts must be a positive integer"):
         GradientOptions(restarts=0)
