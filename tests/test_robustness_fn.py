@@ -35,8 +35,8 @@ NAV_LIKE = always(pred(0, -1.0, -2.0)) & eventually(pred(1), 2, 4)
 
 @settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    formula=formulas(n_channels=2, max_leaves=8, max_end=4),
-    t=st.integers(0, 2),
+    formula=formulas(n_channels=2, max_leaves=8, max_end=4, past=True),
+    t=st.integers(0, 6),
     seed=st.integers(0, 2**32 - 1),
     until_convention=st.sampled_from(UNTIL_CONVENTIONS),
     truncate=st.booleans(),
