@@ -27,8 +27,10 @@ from stljax.kernels.window_extreme import window_extreme
 from stljax.language.formula import Always
 from stljax.language.formula import And
 from stljax.language.formula import Eventually
+from stljax.language.formula import Historically
 from stljax.language.formula import Implies
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
@@ -100,6 +102,15 @@ def test_window_over_a_pointwise_operand(length, ties, operator):
     _assert_same(formula, _signals((30, length, 2), length, ties=ties))
 
 
+@pytest.mark.parametrize("length", [7, 211])
+@pytest.mark.parametrize("operator", [Once, Historically])
+def test_past_window_over_a_pointwise_operand(length, operator):
+    signals = _signals((30, length, 2), length, ties=True)
+    for window in ((0, None), (2, length // 2)):
+        _assert_same(operator(Or((BOX, Not(P1))), *window), signals, t=length - 1)
+    _assert_same(operator(BOX, 3, 5), signals, t=2)  # an empty window
+
+
 @pytest.mark.parametrize(("t", "until"), [(0, "strict"), (3, "inclusive")])
 def test_mixed_fast_and_recorded_nodes(t, until):
     # G and F over pointwise operands take the one-pass route; until, release and the nested
@@ -126,9 +137,9 @@ def test_pointwise_root_and_constants():
 
 @settings(max_examples=examples(4), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    formula=formulas(n_channels=3, max_leaves=6, max_end=5),
+    formula=formulas(n_channels=3, max_leaves=6, max_end=5, past=True),
     extra=st.integers(0, 40),
-    t=st.integers(0, 2),
+    t=st.integers(0, 6),
     seed=st.integers(0, 2**32 - 1),
     until=st.sampled_from(["inclusive", "strict"]),
     ties=st.booleans(),
