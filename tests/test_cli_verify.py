@@ -74,6 +74,19 @@ def test_violations_exit_1_with_summary_and_worst(files, capsys):
     assert "0.1 s (step 1)" in worst[1] and "[!wall[" in worst[1]
 
 
+def test_past_time_spec(files, capsys):
+    # in the goal for the 0.2 s up to some time in [0.2, 0.4] s: the past window reaches t = 0
+    args = _args(files, "--worst", "1")
+    args[1] = "G !((x, y) in wall) & F[0.2,0.4] H[0,0.2] (x, y) in goal"
+    assert main(args) == 1
+    out, _ = capsys.readouterr()
+    assert _count(out, "violated") == 2 and _count(out, "satisfied") == 3
+    lines = out.splitlines()
+    worst = lines[lines.index("worst 1 trajectories") + 2]
+    assert worst.split()[:3] == ["4", "-0.3", "violated"]
+    assert "0 s (step 0)" in worst and "[goal[" in worst  # the earliest sample of H
+
+
 def test_spec_from_a_file(files, capsys):
     args = _args(files, data="good.npy")
     args[1] = str(files / "spec.stl")
