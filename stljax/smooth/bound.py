@@ -166,7 +166,9 @@ def rounding_constants(plan: PlanNode, T: int, strict: bool) -> RoundingConstant
     window of ``w`` samples ``min(w, T) + 4`` (a scan of up to ``w`` two-term log-sum-exps,
     one combine, the shift); an until/release over ``[a, b]`` ``min(b, T) + 8`` (the running
     soft min of ``left`` over up to ``b + 1`` samples, then two operations and a shift per
-    witness time, and the outer scan). An operation with an infinite operand is exact.
+    witness time, and the outer scan). The past-time operators count as their future duals
+    (the same computations on the time-reversed operands). An operation with an infinite
+    operand is exact.
     """
 
     def walk(node: PlanNode) -> tuple[float, int, int]:
