@@ -344,3 +344,21 @@ def test_bound_values_for_simple_formulas():
     np.testing.assert_allclose(smooth_error_bound(always(P0), 1.0, 8), np.log(8))
     np.testing.assert_allclose(smooth_error_bound(Always(Eventually(P0, 0, 3), 2, 5), 1.0, 20),
                                np.log(4) + np.log(4))
+
+
+def test_past_operators_have_the_bounds_of_their_future_duals():
+    from stljax.kernels.evaluation import build_plan
+    from stljax.smooth.bound import rounding_constants
+    from stljax.smooth.bound import smooth_error_constant
+
+    pairs = [(Once(P0, 1, 4), eventually(P0, 1, 4)), (Historically(P0), always(P0)),
+             (Since(P0, P1, 2, 6), until(P0, P1, 2, 6)), (Trigger(P0, P1, 0, None),
+                                                          Release(P0, P1, 0, None))]
+    for past, future in pairs:
+        for convention in ("inclusive", "strict"):
+            assert smooth_error_constant(past, 12, until=convention) == smooth_error_constant(
+                future, 12, until=convention) > 0
+        plan_past, _ = build_plan(past)
+        plan_future, _ = build_plan(future)
+        assert rounding_constants(plan_past, 12, True) == rounding_constants(plan_future, 12,
+                                                                             True)
