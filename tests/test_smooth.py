@@ -22,9 +22,13 @@ from stljax.kernels.robustness import robustness_trace
 from stljax.language.formula import Always
 from stljax.language.formula import Eventually
 from stljax.language.formula import FalseF
+from stljax.language.formula import Historically
 from stljax.language.formula import Not
+from stljax.language.formula import Once
 from stljax.language.formula import Predicate
 from stljax.language.formula import Release
+from stljax.language.formula import Since
+from stljax.language.formula import Trigger
 from stljax.language.formula import TrueF
 from stljax.language.formula import Until
 from stljax.language.formula import always
@@ -86,8 +90,39 @@ def test_golden_until_is_the_direct_definition():
     np.testing.assert_allclose(got, smin(sound_terms), rtol=1e-12)
 
 
+def test_golden_past_operators_are_the_direct_definitions():
+    # at t = 3: O[1,3] over t' = 0..2; (s0 >= 0.5) S[0,2] (s1 >= 0) over t' = 1..3
+    x = np.array([[0.9, 0.4], [1.0, -1.0], [0.8, 0.2], [0.3, 1.0]])
+    beta = 4.0
+    l, r = x[:, 0] - 0.5, x[:, 1]
+
+    def smin(values):
+        return -_lse(-np.asarray(values), beta)
+
+    got = smooth_robustness(Once(P0, 1, 3), x, 3, beta=beta)
+    np.testing.assert_allclose(got, _lse(l[0:3], beta), rtol=1e-12)
+    got = smooth_robustness(Historically(P0, 1, 3), x, 3, beta=beta, sound=True)
+    np.testing.assert_allclose(got, smin(l[0:3]), rtol=1e-12)
+    got = smooth_robustness(Once(P0), x, 3, beta=beta, sound=True)
+    np.testing.assert_allclose(got, _lse(l, beta) - np.log(4) / beta, rtol=1e-12)
+    assert float(smooth_robustness(Once(P0, 4, 6), x, 3, beta=beta)) == -np.inf  # empty
+    terms = [smin(np.concatenate([[r[k]], l[k:4]])) for k in (1, 2, 3)]
+    got = smooth_robustness(Since(P0, P1, 0, 2), x, 3, beta=beta)
+    np.testing.assert_allclose(got, _lse(terms, beta), rtol=1e-12)
+    strict_terms = [smin(np.concatenate([[r[k]], l[k + 1 : 4]])) for k in (1, 2, 3)]
+    got = smooth_robustness(Since(P0, P1, 0, 2), x, 3, beta=beta, until="strict")
+    np.testing.assert_allclose(got, _lse(strict_terms, beta), rtol=1e-12)
+    # Trigger is the dual: smin over t' of smax(r(t'), l[t'..3]), sound shift log(count).
+    sound_terms = [_lse(np.concatenate([[r[k]], l[k:4]]), beta) - np.log(5 - k) / beta
+                   for k in (1, 2, 3)]
+    got = smooth_robustness(Trigger(P0, P1, 0, 2), x, 3, beta=beta, sound=True)
+    np.testing.assert_allclose(got, smin(sound_terms), rtol=1e-12)
+
+
 @pytest.mark.parametrize("spec", [
     until(P0, P1, 1, 4) & Release(P0, P1, 2, 6), eventually(until(P1, P0, 0, None), 1, 5),
+    Since(P0, P1, 1, 4) & Trigger(P0, P1, 2, 6), Once(Since(P1, P0, 0, None), 1, 5)
+    | Historically(eventually(P0, 0, 2), 2, 9),
 ])
 def test_value_at_a_time_equals_the_trace_entry(spec):
     x = np.random.default_rng(0).normal(size=(2, 20, 2))
@@ -115,7 +150,7 @@ def test_golden_sliding_trace_equals_direct_window_sums():
 
 @settings(max_examples=examples(7), deadline=None)
 @given(
-    formula=formulas(max_leaves=8, max_end=5),
+    formula=formulas(max_leaves=8, max_end=5, past=True),
     seed=st.integers(0, 2**31 - 1),
     T=st.integers(1, 24),
     beta=st.sampled_from([2.0, 20.0, 300.0]),
@@ -143,7 +178,7 @@ def test_within_bound_and_sound_below_exact(formula, seed, T, beta, until_conven
 
 
 @settings(max_examples=examples(5), deadline=None)
-@given(formula=formulas(max_leaves=6, max_end=3, allow_unbounded=False),
+@given(formula=formulas(max_leaves=6, max_end=3, allow_unbounded=False, past=True),
        seed=st.integers(0, 2**31 - 1))
 def test_exact_kernel_agrees_with_reference_at_large_beta(formula, seed):
     T = horizon(formula) + 4
@@ -309,3 +344,21 @@ def test_bound_values_for_simple_formulas():
     np.testing.assert_allclose(smooth_error_bound(always(P0), 1.0, 8), np.log(8))
     np.testing.assert_allclose(smooth_error_bound(Always(Eventually(P0, 0, 3), 2, 5), 1.0, 20),
                                np.log(4) + np.log(4))
+
+
+def test_past_operators_have_the_bounds_of_their_future_duals():
+    from stljax.kernels.evaluation import build_plan
+    from stljax.smooth.bound import rounding_constants
+    from stljax.smooth.bound import smooth_error_constant
+
+    pairs = [(Once(P0, 1, 4), eventually(P0, 1, 4)), (Historically(P0), always(P0)),
+             (Since(P0, P1, 2, 6), until(P0, P1, 2, 6)), (Trigger(P0, P1, 0, None),
+                                                          Release(P0, P1, 0, None))]
+    for past, future in pairs:
+        for convention in ("inclusive", "strict"):
+            assert smooth_error_constant(past, 12, until=convention) == smooth_error_constant(
+                future, 12, until=convention) > 0
+        plan_past, _ = build_plan(past)
+        plan_future, _ = build_plan(future)
+        assert rounding_constants(plan_past, 12, True) == rounding_constants(plan_future, 12,
+                                                                             True)
