@@ -10,6 +10,7 @@ import warnings
 import numpy as np
 import pytest
 from helpers import examples
+from hypothesis import assume
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -24,6 +25,7 @@ from stljax.language.formula import Once
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import Since
+from stljax.language.formula import walk
 from stljax.monitoring import Monitor
 
 with warnings.catch_warnings():
@@ -77,6 +79,9 @@ def _rtamt_values(text: str, signal: np.ndarray) -> np.ndarray:
 @settings(max_examples=examples(60), deadline=None)
 @given(_past_formulas(), st.integers(0, 2**32 - 1))
 def test_rtamt_agrees_with_our_past_time_semantics(phi, seed):
+    # rtamt shares a sub-formula written twice and then updates its state twice a step
+    subformulas = [stljax.to_string(node, SIGNALS) for node in walk(phi) if node.children]
+    assume(len(set(subformulas)) == len(subformulas))
     text = stljax.to_string(phi, SIGNALS)
     signal = np.round(np.random.default_rng(seed).normal(size=(14, 2)), 1)
     theirs = _rtamt_values(text, signal)
