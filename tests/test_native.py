@@ -65,7 +65,7 @@ CPU_ENGINES = ("native", "fused")
 @pytest.mark.parametrize("engine", CPU_ENGINES)
 @settings(max_examples=examples(20), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    formula=formulas(n_channels=3, max_leaves=10, max_end=6),
+    formula=formulas(n_channels=3, max_leaves=8, max_end=6, past=True),
     extra=st.integers(0, 5),
     t=st.integers(0, 3),
     seed=st.integers(0, 2**32 - 1),
