@@ -21,13 +21,19 @@ or invalid, 2 bad usage or unreadable input (one line on stderr naming the file,
 from __future__ import annotations
 
 import argparse
-import math
 import os
-import re
 import sys
 import time
 from pathlib import Path
 from typing import TextIO
+
+from stljax.cli.arguments import UsageError
+from stljax.cli.arguments import count
+from stljax.cli.arguments import is_file
+from stljax.cli.arguments import looks_like_path
+from stljax.cli.arguments import names
+from stljax.cli.arguments import positive_float
+from stljax.cli.arguments import spec_text
 
 NAME = "verify"
 HELP = "verify trajectories (.npy, .npz, .csv) against an STL specification"
@@ -35,30 +41,26 @@ HELP = "verify trajectories (.npy, .npz, .csv) against an STL specification"
 _PROG = "stljax verify"
 
 
-class _UsageError(Exception):
-    """Bad usage or unreadable input: printed as one line, exit code 2."""
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", nargs="?", metavar="SPEC",
                         help="specification text, or a file holding it")
     parser.add_argument("trajectories", nargs="?", metavar="TRAJECTORIES",
                         help="trajectory file: .npy (N, T, n), .npz or .csv")
-    parser.add_argument("--dt", type=_positive_float, default=None, metavar="SECONDS",
+    parser.add_argument("--dt", type=positive_float, default=None, metavar="SECONDS",
                         help="sampling period: interval bounds of SPEC are then in seconds")
-    parser.add_argument("--signals", type=_names, default=None, metavar="NAMES",
+    parser.add_argument("--signals", type=names, default=None, metavar="NAMES",
                         help="comma-separated channel names, e.g. x,y,vx,vy (CSV: the columns "
                              "to use; default: all CSV channel columns)")
     parser.add_argument("--regions", type=Path, default=None, metavar="TOML",
                         help="regions file: [regions.NAME] tables with lower/upper or xs/ys")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
                         help="write one row per trajectory to FILE (.csv, .json or .jsonl)")
-    parser.add_argument("--worst", type=_count(0), default=10, metavar="K",
+    parser.add_argument("--worst", type=count(0), default=10, metavar="K",
                         help="list the K trajectories of lowest robustness (default 10)")
     from stljax.verification.pipeline import DEFAULT_CHUNK_BYTES
 
     mib = DEFAULT_CHUNK_BYTES / 2**20
-    parser.add_argument("--chunk", type=_count(1), default=None, metavar="N",
+    parser.add_argument("--chunk", type=count(1), default=None, metavar="N",
                         help=f"trajectories per device batch (default: about {mib:g} MiB of "
                              f"signal on a CPU, {4 * mib:g} MiB on an accelerator)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default=None,
@@ -72,7 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip the critical time and predicate (faster)")
     parser.add_argument("--example", action="store_true",
                         help="verify a built-in set of Go-To-Goal trajectories (no files needed)")
-    parser.add_argument("--example-size", type=_count(1), default=1000, metavar="N",
+    parser.add_argument("--example-size", type=count(1), default=1000, metavar="N",
                         help="trajectories in the built-in example (default 1000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the built-in example")
 
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code."""
     try:
         return _run(args, stdout=sys.stdout, stderr=sys.stderr)
-    except _UsageError as exc:
+    except UsageError as exc:
         print(f"{_PROG}: error: {exc}", file=sys.stderr)
         return 2
 
@@ -97,14 +99,14 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
     try:
         job = _example_job(args) if args.example else _file_job(args, stderr)
     except (TrajectoryFileError, RegionsFileError) as exc:
-        raise _UsageError(str(exc)) from None
+        raise UsageError(str(exc)) from None
     except ParseError as exc:
-        raise _UsageError(f"cannot parse the specification: {exc}") from None
+        raise UsageError(f"cannot parse the specification: {exc}") from None
     except (FormulaError, RegionError, ValueError, TypeError) as exc:
-        raise _UsageError(f"bad specification or options: {exc}") from None
+        raise UsageError(f"bad specification or options: {exc}") from None
     formula, trajectories, signals, ids, n_channels = job
     if len(trajectories) == 0:
-        raise _UsageError(f"{args.trajectories}: the file holds no trajectories")
+        raise UsageError(f"{args.trajectories}: the file holds no trajectories")
     from stljax.verification.pipeline import verify
     from stljax.verification.report import ResultWriter  # JAX is imported from here on
     from stljax.verification.report import format_summary
@@ -119,7 +121,7 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
             writer = ResultWriter(args.out, formula=formula, ids=ids, signals=signals, dt=args.dt)
         except (OSError, ValueError) as exc:
             message = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-            raise _UsageError(f"{args.out}: cannot write the results: {message}") from None
+            raise UsageError(f"{args.out}: cannot write the results: {message}") from None
     bar = _ProgressBar(stderr) if stderr.isatty() else None
     try:
         result = verify(
@@ -140,7 +142,7 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
     except TrajectoryFileError as exc:
         if writer is not None:
             writer.close()
-        raise _UsageError(str(exc)) from None
+        raise UsageError(str(exc)) from None
     finally:
         if bar is not None:
             bar.close()
@@ -158,7 +160,7 @@ def _check_out(args: argparse.Namespace) -> None:
     if args.out is None:
         return
     inputs = [("TRAJECTORIES", args.trajectories), ("--regions", args.regions)]
-    if args.spec is not None and _is_file(Path(args.spec)):
+    if args.spec is not None and is_file(Path(args.spec)):
         inputs.append(("SPEC", args.spec))
     out = Path(args.out)
     for what, name in inputs:
@@ -172,7 +174,7 @@ def _check_out(args: argparse.Namespace) -> None:
             except OSError:
                 same = False
         if same:
-            raise _UsageError(
+            raise UsageError(
                 f"--out {args.out} is the input file {name} ({what}); it would be overwritten: "
                 "choose another output file"
             )
@@ -201,12 +203,12 @@ def _check_shapes(args, formula, source, signals, n_channels) -> None:
             want = f"--signals names {len(signals)} ({', '.join(signals)})"
         else:
             want = f"the specification reads {needs.channels} channels"
-        raise _UsageError(f"{name}: the trajectories have {have} but {want}")
+        raise UsageError(f"{name}: the trajectories have {have} but {want}")
     lengths = source.lengths[usable][fits]
     if (lengths < needs.length).all():
         horizon = needs.length - 1
         seconds = "" if args.dt is None else f" = {horizon * args.dt:g} s at dt {args.dt:g} s"
-        raise _UsageError(
+        raise UsageError(
             f"{name}: every trajectory is shorter than the specification needs: the longest "
             f"has {int(lengths.max())} samples, it needs {needs.length} (horizon {horizon} "
             f"steps{seconds}, + 1)"
@@ -215,11 +217,11 @@ def _check_shapes(args, formula, source, signals, n_channels) -> None:
 
 def _example_job(args: argparse.Namespace):
     if args.spec is not None or args.trajectories is not None:
-        raise _UsageError("--example takes no SPEC or TRAJECTORIES")
+        raise UsageError("--example takes no SPEC or TRAJECTORIES")
     if args.regions is not None or args.signals is not None or args.dt is not None:
-        raise _UsageError("--example brings its own --regions, --signals and --dt")
+        raise UsageError("--example brings its own --regions, --signals and --dt")
     if args.id_column is not None or args.time_column is not None:
-        raise _UsageError("--id-column and --time-column are for CSV files, not --example")
+        raise UsageError("--id-column and --time-column are for CSV files, not --example")
     from stljax.language.examples import go_to_goal
 
     example = go_to_goal(args.example_size, seed=args.seed)
@@ -231,24 +233,24 @@ def _example_job(args: argparse.Namespace):
 
 def _file_job(args: argparse.Namespace, stderr: TextIO):
     if args.spec is None or args.trajectories is None:
-        raise _UsageError("give SPEC and TRAJECTORIES (or --example)")
+        raise UsageError("give SPEC and TRAJECTORIES (or --example)")
     from stljax.errors import ParseError
     from stljax.language.parser import parse
     from stljax.language.regions_file import read_regions
     from stljax.verification.trajectory_files import open_trajectories
 
-    from_file = _is_file(Path(args.spec))
-    text = _spec_text(args.spec) if from_file else args.spec
+    from_file = is_file(Path(args.spec))
+    text = spec_text(args.spec) if from_file else args.spec
     regions = read_regions(args.regions) if args.regions is not None else None
     is_csv = Path(args.trajectories).suffix.lower() == ".csv"
     if not is_csv and (args.id_column is not None or args.time_column is not None):
-        raise _UsageError("--id-column and --time-column are for CSV files")
+        raise UsageError("--id-column and --time-column are for CSV files")
     opened = open_trajectories(args.trajectories, signals=args.signals, dt=args.dt,
                                id_column=args.id_column, time_column=args.time_column)
     for note in opened.notes:
         print(f"{_PROG}: {note}", file=stderr)
     if opened.time_column is not None and opened.dt is None:
-        raise _UsageError(
+        raise UsageError(
             f"{args.trajectories}: cannot infer the time step from column "
             f"{opened.time_column!r}: no trajectory has two samples; give --dt"
         )
@@ -257,72 +259,11 @@ def _file_job(args: argparse.Namespace, stderr: TextIO):
     try:
         formula = parse(text, signals=signals, regions=regions, dt=args.dt)
     except ParseError:
-        if not from_file and _looks_like_path(args.spec):
-            raise _UsageError(f"no such spec file: {args.spec}") from None
+        if not from_file and looks_like_path(args.spec):
+            raise UsageError(f"no such spec file: {args.spec}") from None
         raise
     n_channels = None if signals is None else len(signals)
     return formula, opened.source, signals, opened.source.ids, n_channels
-
-
-def _is_file(path: Path) -> bool:
-    try:
-        return path.is_file()
-    except OSError:  # e.g. a specification too long to be a file name
-        return False
-
-
-_EXTENSION = re.compile(r"\.[A-Za-z][A-Za-z0-9]{0,7}\Z")
-
-
-def _looks_like_path(spec: str) -> bool:
-    """A spec argument that names a file rather than holding one: a slash, or a file
-    extension at the end (``spec.stl``, ``specs/reach.txt``)."""
-    spec = spec.strip()
-    return "/" in spec or "\\" in spec or _EXTENSION.search(spec) is not None
-
-
-def _spec_text(spec: str) -> str:
-    try:
-        return Path(spec).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise _UsageError(f"{spec}: cannot read the specification file ({exc})") from None
-
-
-# ---------------------------------------------------------------------------------------------
-# Argument types
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
-
-
-def _count(minimum: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-
-    parse.__name__ = "integer"
-    return parse
-
-
-def _names(text: str) -> tuple[str, ...]:
-    names = tuple(part.strip() for part in text.split(","))
-    if not names or any(not name for name in names):
-        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
-    if len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"a name is given twice in {text!r}")
-    return names
 
 
 # ---------------------------------------------------------------------------------------------
