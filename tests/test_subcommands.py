@@ -36,7 +36,7 @@ def test_unknown_command_exits_2(main, capsys):
 def test_every_module_is_a_command():
     names = {m.NAME for m in command_modules(planners.cli.commands)}
     assert {"list", "plan", "run", "compare", "linear-vs-nonlinear"} <= names
-    assert {m.NAME for m in command_modules(stljax.cli.commands)} == {"verify"}
+    assert {m.NAME for m in command_modules(stljax.cli.commands)} == {"monitor", "verify"}
 
 
 def test_the_programs_keep_jax_kernels_in_a_cache(tmp_path):
