@@ -33,7 +33,8 @@ def _written(out: Path) -> set[str]:
 def test_examples_folder_lists_every_script():
     scripts = {p.name for p in (ROOT / "examples").glob("*.py")}
     readme = (ROOT / "examples" / "README.md").read_text(encoding="utf-8")
-    assert scripts == {"verify_fleet_csv.py", "plan_custom_scenario.py", "smooth_loss_jax.py"}
+    assert scripts == {"verify_fleet_csv.py", "plan_custom_scenario.py", "smooth_loss_jax.py",
+                       "monitor_stream.py"}
     for script in scripts:
         assert script in readme
         assert f"python examples/{script} [--out DIR]" in (ROOT / "examples" / script).read_text(
@@ -53,6 +54,20 @@ def test_verify_fleet_csv(tmp_path):
     with open(tmp_path / "results.csv", newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 12 and sum(r["status"] == "violated" for r in rows) == 6
+
+
+@pytest.mark.slow
+def test_monitor_stream(tmp_path):
+    stdout = _run("monitor_stream.py", tmp_path)
+    assert _written(tmp_path) == {"drive.csv"}
+    # Fed one row at a time, the command printed each violation as it came (how many rows
+    # were sent by then depends on the machine's speed).
+    live = [line for line in stdout.splitlines() if line.startswith("  (after")]
+    assert live[1].endswith("rows) car-2,6.7,-0.25,violated,6.7,v <= 30.0 [v <= 30]")
+    assert "car-1: no violation" in stdout
+    assert "car-2: 34 violated verdicts, the first at t = 6.7 s: robustness -0.25" in stdout
+    assert "2 streams, 202 samples, 202 verdicts: 168 satisfied, 34 violated" in stdout
+    assert "API and command line agree: 34 violated verdicts" in stdout
 
 
 @pytest.mark.slow

@@ -41,8 +41,7 @@ from stljax.cli.arguments import positive_float
 from stljax.cli.arguments import spec_text
 
 NAME = "monitor"
-HELP = ("monitor a CSV stream on standard input against an STL specification, printing each "
-        "verdict as soon as it is final")
+HELP = "monitor a CSV stream on stdin against an STL specification, verdicts as they are final"
 
 _PROG = "stljax monitor"
 _ID_COLUMNS = ("id", "trajectory")  # stljax.verification.trajectory_files.ID_COLUMNS
@@ -66,9 +65,9 @@ output (stdout, one line per verdict, flushed as it is printed):
 exit codes: 0 every verdict is satisfied, 1 some verdict is violated, on the boundary or
   invalid, 2 bad usage or bad input, 130 interrupted (Ctrl-C), 141 stdout closed (| head).
 
-example:
+example (two vehicles; never above 30 m/s, below 5 m/s within 3 s of a hard brake):
   python examples/monitor_stream.py --print | stljax monitor \\
-      "G[0,1](v <= 30) & (v > 20 -> F[0,0.5] brake >= 0.5)" --signals v,brake --dt 0.1 \\
+      "v <= 30 & (brake >= 0.5 -> F[0,3] v <= 5)" --signals v,brake --dt 0.1 \\
       --stream-column vehicle --violations
 """
 
