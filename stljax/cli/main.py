@@ -1,9 +1,10 @@
 """The ``stljax`` command: one sub-command per module in `stljax.cli.commands`.
 
-Exit codes: 0 success (``verify``: every trajectory satisfies the specification), 1 a result that
-is not a success (``verify``: some trajectory is violated, on the boundary or invalid), 2 bad
-usage or unreadable input (a one-line message on stderr, no traceback), 130 interrupted by
-Ctrl-C. How sub-commands are found: `stljax.cli.subcommands`.
+Exit codes: 0 success (``verify``: every trajectory satisfies the specification; ``monitor``:
+every verdict), 1 a result that is not a success (some trajectory or verdict is violated, on the
+boundary or invalid), 2 bad usage or unreadable input (a one-line message on stderr, no
+traceback), 130 interrupted by Ctrl-C, 141 (``monitor``) standard output closed by its reader.
+How sub-commands are found: `stljax.cli.subcommands`.
 """
 
 from __future__ import annotations
