@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import io
 import os
-import re
 import select
 import subprocess
 import sys
@@ -207,13 +206,14 @@ def test_past_operators_equal_the_reference_trace(monkeypatch, capsys, until):
 def test_time_stamp_errors_name_the_line(monkeypatch, capsys):
     drive = "time,v\n0.0,1\n0.1,2\n0.2,3\n0.25,4\n"
     code, out, err = monitor(monkeypatch, capsys, drive, "F[0,0.1](v >= 2)", "--dt", "0.1")
-    assert re.fullmatch(r"stljax monitor: error: line 5, column 'time': sample 3: time stamp "
-                        r"0\.25 s, expected 0\.30* ?\d* s \(dt = 0\.1 s\)\n",
-                        error((code, out, err)))
+    assert error((code, out, err)) == (
+        "stljax monitor: error: line 5, column 'time': sample 3: time stamp 0.25 s, expected "
+        "0.3 s (dt = 0.1 s)\n")
     assert len(out) == 3  # the header and the two verdicts final before line 5
     drive = "id,time,v\na,0.0,1\nb,5.0,1\na,0.1,2\nb,5.0,1\n"
     err = error(monitor(monkeypatch, capsys, drive, "v >= 0", "--dt", "0.1"))
-    assert "line 5, stream 'b', column 'time': sample 1: time stamp 5.0 s is not after" in err
+    assert err.endswith("line 5, stream 'b', column 'time': sample 1: time stamp 5.0 s is not "
+                        "after the previous one (5.0 s)\n")
     err = error(monitor(monkeypatch, capsys, "time,v\n0,1\n", "v >= 0"))
     assert "line 1, column 'time': time stamps need --dt SECONDS" in err
 
@@ -254,6 +254,26 @@ def test_specifications_the_monitor_refuses(monkeypatch, capsys, spec, message):
     code, out, err = monitor(monkeypatch, capsys, "", spec, "--signals", "v", "--dt", "0.1")
     assert code == 2 and out == []  # said before any input is read
     assert err.startswith(f"stljax monitor: error: {message}")
+
+
+class _CtrlC(io.StringIO):
+    """Standard input whose reader presses Ctrl-C after the given lines."""
+
+    def readline(self, *args) -> str:
+        line = super().readline(*args)
+        if not line:
+            raise KeyboardInterrupt
+        return line
+
+
+def test_ctrl_c_exits_130_keeping_the_printed_verdicts(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "stdin", _CtrlC("v\n1\n2\n"))
+    assert main(["monitor", "v <= 5"]) == 130
+    out, err = capsys.readouterr()
+    assert out.splitlines()[1:] == ["0,4.0,satisfied,0,v <= 5.0 [v <= 5]",
+                                    "1,3.0,satisfied,1,v <= 5.0 [v <= 5]"]
+    assert err.splitlines()[-1] == ("stljax monitor: 2 samples, 2 verdicts: 2 satisfied, 0 "
+                                    "violated, 0 on the boundary, 0 invalid (interrupted)")
 
 
 def test_header_only_has_no_verdict_and_exits_0(monkeypatch, capsys):

@@ -360,6 +360,7 @@ class _Stream:
         self.samples = 0
         self.counts = [0, 0, 0, 0]  # per Status value
         self.decimals: int | None = None  # of the printed times, fixed at the first sample
+        self.last_stamp: float | None = None
 
     def clock(self) -> int:
         """Decimals of the printed times: enough for dt and the start time (at most 12)."""
@@ -412,12 +413,22 @@ class _Session:
             stream = self.streams[key] = _Stream(key, self.spec.monitor())
         try:
             done = stream.monitor.update(sample, times=times)
-        except SignalError as exc:  # a time stamp off the grid: the monitor took nothing
-            where = f"line {line}" + ("" if key is None else f", stream {key!r}")
-            message = str(exc).replace("; nothing of this chunk was taken", "")
-            raise UsageError(f"{where}, column {header[columns.time]!r}: {message}") from None
+        except SignalError:  # a time stamp off the grid: the monitor took nothing
+            raise UsageError(self._bad_stamp(stream, times[0], line)) from None
         stream.samples += 1
+        stream.last_stamp = None if times is None else times[0]
         return self._emit(stream, done)
+
+    def _bad_stamp(self, stream: _Stream, stamp: float, line: int) -> str:
+        """What is wrong with a time stamp the monitor refused, in the printed time format."""
+        where = f"line {line}" + ("" if stream.key is None else f", stream {stream.key!r}")
+        where += f", column {self.columns.header[self.columns.time]!r}"
+        what = f"sample {stream.samples}: time stamp {_show_float(stamp)} s"
+        previous = stream.last_stamp
+        if previous is not None and not stamp > previous:
+            return f"{where}: {what} is not after the previous one ({_show_float(previous)} s)"
+        expected = self._time(stream, stream.samples, stream.clock())
+        return f"{where}: {what}, expected {expected} s (dt = {_show_float(self.spec.dt)} s)"
 
     def finish(self) -> bool:
         """End of input: every stream's remaining verdicts; True when --fail-fast stopped."""
