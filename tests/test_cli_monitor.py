@@ -175,6 +175,32 @@ def _table(seed: int) -> np.ndarray:
     return table
 
 
+@pytest.mark.parametrize("extra", [[], ["--fail-fast"], ["--violations", "--format", "text"]])
+def test_rows_read_together_print_as_rows_read_one_by_one(monkeypatch, capsys, extra):
+    """A file's rows go to the monitors in batches; the lines printed are those of a live
+    pipe's row-by-row run, in the same order (streams interleaved unevenly, a bad stamp)."""
+    rng = np.random.default_rng(5)
+    keys = rng.choice(["a", "b", "c"], size=300, p=[0.5, 0.3, 0.2])
+    seen = dict.fromkeys(keys, 0)
+    lines = ["id,time,x"]
+    for key in keys:
+        lines.append(f"{key},{0.1 * seen[key]:.1f},{rng.normal():.2f}")
+        seen[key] += 1
+    lines.append("b,99.0,1.0")  # a time stamp off the grid
+    text = "\n".join(lines) + "\n"
+    spec = "F[0,0.4](x > 0.8) | O[0.1,0.3](x < -1)"
+    batched = monitor(monkeypatch, capsys, text, spec, "--dt", "0.1", *extra)
+    monkeypatch.setattr(sys, "stdin", _Typed(text, interrupt=False))
+    code = main(["monitor", spec, "--dt", "0.1", *extra])
+    out, err = capsys.readouterr()
+    assert (code, out.splitlines(), err) == batched
+    assert len(batched[1]) > (1 if code == 1 else 10)
+    assert code == 1 if extra[:1] == ["--fail-fast"] else code == 2 and "99.0 s" in err
+    assert {row[0] for row in batched[1][1:]} == {"a", "b", "c"}
+    if code == 1:  # stopped at the first violation
+        assert [",violated," in row for row in batched[1][1:]].index(True) == len(batched[1]) - 2
+
+
 @pytest.mark.parametrize(("until", "dtype"), [("inclusive", "float64"), ("strict", "float32")])
 def test_values_equal_the_offline_truncated_trace(monkeypatch, capsys, until, dtype):
     table = _table(3)
@@ -256,18 +282,27 @@ def test_specifications_the_monitor_refuses(monkeypatch, capsys, spec, message):
     assert err.startswith(f"stljax monitor: error: {message}")
 
 
-class _CtrlC(io.StringIO):
-    """Standard input whose reader presses Ctrl-C after the given lines."""
+class _Typed:
+    """Standard input read line by line, as from a terminal or a slow pipe (a StringIO is
+    read in chunks, as a file); after the lines, Ctrl-C (or the end, with ``interrupt=False``)."""
 
-    def readline(self, *args) -> str:
-        line = super().readline(*args)
-        if not line:
+    def __init__(self, text: str, *, interrupt: bool = True) -> None:
+        self.lines = text.splitlines(keepends=True)
+        self.interrupt = interrupt
+
+    def readline(self) -> str:
+        if self.lines:
+            return self.lines.pop(0)
+        if self.interrupt:
             raise KeyboardInterrupt
-        return line
+        return ""
+
+    def isatty(self) -> bool:
+        return False
 
 
 def test_ctrl_c_exits_130_keeping_the_printed_verdicts(monkeypatch, capsys):
-    monkeypatch.setattr(sys, "stdin", _CtrlC("v\n1\n2\n"))
+    monkeypatch.setattr(sys, "stdin", _Typed("v\n1\n2\n"))
     assert main(["monitor", "v <= 5"]) == 130
     out, err = capsys.readouterr()
     assert out.splitlines()[1:] == ["0,4.0,satisfied,0,v <= 5.0 [v <= 5]",
