@@ -311,6 +311,19 @@ def test_ctrl_c_exits_130_keeping_the_printed_verdicts(monkeypatch, capsys):
                                     "violated, 0 on the boundary, 0 invalid (interrupted)")
 
 
+def test_bytes_with_a_byte_order_mark_crlf_and_no_final_newline(monkeypatch, capsys):
+    data = "\ufeffv,w\r\n1,2\r\n3,0".encode()  # as Windows tools write it
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(data)))
+    assert main(["monitor", "v < w"]) == 1
+    assert capsys.readouterr().out.splitlines() == [
+        "step,robustness,verdict,critical_step,critical_predicate",
+        "0,1.0,satisfied,0,v - w <= 0.0 [v < w]", "1,-3.0,violated,1,v - w <= 0.0 [v < w]"]
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"v\n1\n\xff\n")))
+    code, out, err = main(["monitor", "v < 2"]), *capsys.readouterr()
+    assert code == 2 and out.splitlines()[1:] == ["0,1.0,satisfied,0,v <= 2.0 [v < 2]"]
+    assert err.splitlines()[-1].startswith("stljax monitor: error: line 3: not UTF-8 text")
+
+
 def test_header_only_has_no_verdict_and_exits_0(monkeypatch, capsys):
     code, out, err = monitor(monkeypatch, capsys, "x,y\n", "x <= y")
     assert code == 0 and len(out) == 1 and "0 samples, 0 verdicts" in err

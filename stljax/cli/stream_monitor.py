@@ -149,12 +149,11 @@ class Spec:
         return Monitor(self.formula, **self.options)
 
     def describe(self) -> str:
+        steps = f"horizon {self.horizon} step{'' if self.horizon == 1 else 's'}"
         if self.dt is None:
-            return f"horizon {self.horizon} steps: a verdict is final {self.horizon} samples " \
-                   "after its own"
-        seconds = _show_float(self.horizon * self.dt)
-        return (f"horizon {self.horizon} steps = {seconds} s: a verdict is final {seconds} s "
-                "after its sample")
+            return f"{steps}: a verdict is final {self.horizon} samples after its own"
+        seconds = _show_float(float(f"{self.horizon * self.dt:.12g}"))
+        return f"{steps} = {seconds} s: a verdict is final {seconds} s after its sample"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -163,6 +162,8 @@ class Spec:
 
 @dataclass(frozen=True)
 class Columns:
+    """Where the channels, the time stamps and the stream id are in the CSV header."""
+
     header: list[str]
     stream: int | None  # index in the header, or None (one stream)
     time: int | None  # or None (no time stamps)

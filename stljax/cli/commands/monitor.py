@@ -11,7 +11,8 @@ line. Columns are found by name as ``stljax verify`` finds them in a CSV file: t
 named by ``--signals`` (default: every other column), the time in seconds (``time`` or ``t``,
 or ``--time-column``; it needs ``--dt`` and is checked against it) and the stream id (``id`` or
 ``trajectory``, or ``--stream-column``: one monitor per id, each with its own clock). Each
-verdict is printed and flushed as soon as the samples it depends on have arrived; at the end
+verdict is printed and flushed as soon as the samples it depends on have arrived (rows that
+arrived together go to the monitors in one call, `stljax.cli.stream_monitor`); at the end
 of the input the remaining ones are printed with every window clipped at the last sample (the
 offline ``robustness_trace(..., truncate=True)``). A summary goes to stderr.
 
