@@ -258,6 +258,8 @@ def test_time_stamp_errors_name_the_line(monkeypatch, capsys):
         ("", [], "standard input is empty"),
         ("time,t,v\n", ["--dt", "0.1"], "columns 'time' and 't' could both be the time column"),
         ("v\n", ["--stream-column", "car"], "line 1: no stream column 'car' (columns: v)"),
+        ("id,v\n", ["--signals", "v,id", "--stream-column", "id"],
+         "line 1: column 'id' of --signals is the stream column (--stream-column)"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(monkeypatch, capsys, stdin, args, message):

@@ -214,7 +214,11 @@ class Columns:
             return cls(header, stream, time, others)
         channels = []
         for name in args.signals:
-            if name not in header or header.index(name) in special:
+            if name in header and header.index(name) in special:
+                what = "stream" if header.index(name) == stream else "time"
+                raise UsageError(f"line 1: column {name!r} of --signals is the {what} column "
+                                 f"(--{what}-column)")
+            if name not in header:
                 have = ", ".join(header[k] for k in others) or "none"
                 raise UsageError(f"line 1: no column {name!r} for --signals (channel columns: "
                                  f"{have})")

@@ -59,9 +59,10 @@ output (stdout, one line per verdict, flushed as it is printed):
   csv:  [stream,]time,robustness,verdict,critical_time,critical_predicate
         (without --dt: step and critical_step instead of time and critical_time)
   text: [STREAM  ]t=TIME s  VERDICT  robustness RHO  critical PREDICATE at t=TIME s
-  time is the sample's time stamp in seconds; robustness the shortest decimal that reads back
-  as the computed value; verdict satisfied (> 0), boundary (0), violated (< 0) or invalid
-  (NaN); critical_predicate the predicate whose sample at critical_time decided the value.
+  time is the verdict's time in seconds (step 0 at the stream's first time stamp, else 0);
+  robustness the shortest decimal that reads back as the computed value; verdict satisfied
+  (> 0), boundary (0), violated (< 0) or invalid (NaN); critical_predicate the predicate
+  whose sample at critical_time decided the value.
 
 exit codes: 0 every verdict is satisfied, 1 some verdict is violated, on the boundary or
   invalid, 2 bad usage or bad input, 130 interrupted (Ctrl-C), 141 stdout closed (| head).
