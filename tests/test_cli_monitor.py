@@ -29,7 +29,7 @@ GOLDEN = [
     "time,robustness,verdict,critical_time,critical_predicate",
     "0.0,-1.0,violated,0.1,v <= 5.0 [v <= 5]",
     "0.1,-1.0,violated,0.1,v <= 5.0 [v <= 5]",
-    "0.2,-0.5,violated,0.1,brake >= 0.5",
+    "0.2,-0.5,violated,0.0,brake >= 0.5",  # the earliest of the tied samples, as `critical`
     "0.3,0.5,satisfied,0.3,v <= 1.0 [v <= 1]",
 ]
 
@@ -87,8 +87,8 @@ def test_golden_verdicts_text_and_steps_without_dt(monkeypatch, capsys):
     assert out == [
         "step 0  violated   robustness -1.0  critical v <= 5.0 [v <= 5] at step 1",
         "step 1  violated   robustness -1.0  critical v <= 5.0 [v <= 5] at step 1",
-        "step 2  violated   robustness -0.5  critical brake >= 0.5 at step 1",
-        "step 3  satisfied  robustness 0.5  critical brake >= 0.5 at step 3",
+        "step 2  violated   robustness -0.5  critical brake >= 0.5 at step 0",
+        "step 3  satisfied  robustness 0.5  critical v <= 1.0 [v <= 1] at step 3",
     ]
     code, out, _ = monitor(monkeypatch, capsys, drive, "v <= 9", "--signals", "v")
     assert code == 0 and out[0] == "step,robustness,verdict,critical_step,critical_predicate"
@@ -219,7 +219,7 @@ def test_values_equal_the_offline_truncated_trace(monkeypatch, capsys, until, dt
 
 
 @pytest.mark.parametrize("until", ["inclusive", "strict"])
-def test_past_operators_equal_the_reference_trace(monkeypatch, capsys, until):
+def test_past_operators_equal_the_offline_trace(monkeypatch, capsys, until):
     table = _table(4)
     spec = "H[0.1,0.4](z <= 1) | (x > 0 S[0,0.5] y < z) & (O(y >= 1) | (x > -0.5) S (z > 0))"
     code, out, _ = monitor(monkeypatch, capsys, _csv_lines(table), spec, "--signals", "x,y,z",
@@ -227,6 +227,8 @@ def test_past_operators_equal_the_reference_trace(monkeypatch, capsys, until):
     got = np.array([float(r[1]) for r in csv.reader(out[1:])])
     np.testing.assert_array_equal(got, reference(spec, table, signals="xyz", dt=0.1,
                                                  until=until))
+    np.testing.assert_array_equal(got, offline(spec, table, signals="xyz", dt=0.1,
+                                               until=until))
 
 
 def test_time_stamp_errors_name_the_line(monkeypatch, capsys):

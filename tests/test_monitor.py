@@ -329,3 +329,10 @@ def test_doctests_of_the_monitor_module():
 
     result = doctest.testmod(stljax.monitoring.monitor)
     assert result.attempted and not result.failed
+
+
+
+def test_a_past_window_gives_back_its_start_in_waiting():
+    monitor = Monitor("O[2,5] F[0,3] x >= 0", signals=["x"])
+    assert monitor.horizon == 1 and stljax.horizon(monitor.formula) == 3
+    assert monitor.update([[0.0], [1.0]]).steps.tolist() == [0]

@@ -23,8 +23,9 @@ window loop over it (O(b) per value); an unbounded past window keeps one running
 ``s(t) = min(l(t), max(r(t), s(t-1)))``, strict ``max(r(t), min(l(t), s(t-1)))``).
 
 With ``explain`` every value carries its witness, ``time * P + occurrence`` of the predicate
-sample it equals up to sign (-1: a constant or a NaN decided), the first operand and the
-earliest time on ties (a zero's sign aside: ``-0`` counts below ``+0``).
+sample it equals up to sign (-1: a constant or a NaN decided). On ties a window keeps its
+earliest time and a boolean node its first operand; within until and since, the right operand
+at ``t'`` before the left one held up to it (any of the tied samples has the value).
 """
 
 from __future__ import annotations
@@ -578,19 +579,20 @@ def _since(row, c0, c1, t0, t1, a, dual, strict, consts, nodes, explain, vals, w
             wr = wits[sr, s] if explain else -1
             previous = empty if u == 0 else aux[r_row, s]
             wp = -1 if u == 0 or not explain else auxw[r_row, s]
+            # ties go to the earlier samples: the running value's, then the earliest left
             if strict:  # max(r, min(l, previous))
                 x = _op(left, previous, is_min)
-                wx = wl if _keeps(x, left) else wp
+                wx = wp if _keeps(x, previous) else wl
                 state = _op(right, x, not is_min)
-                ws = wr if _keeps(state, right) else wx
+                ws = wx if _keeps(state, x) else wr
             else:  # min(l, max(r, previous))
                 x = _op(right, previous, not is_min)
-                wx = wr if _keeps(x, right) else wp
+                wx = wp if _keeps(x, previous) else wr
                 state = _op(left, x, is_min)
-                ws = wl if _keeps(state, left) else wx
+                ws = wx if _keeps(state, x) else wl
             aux[r_row, s] = state
             v, wv = state, ws
-            for q in range(t, (u + 1 if strict else u) - 1, -1):
+            for q in range(u + 1 if strict else u, t + 1):
                 sq = _slot(nodes, c0, q)
                 y = vals[sq, s]
                 z = _op(v, y, is_min)

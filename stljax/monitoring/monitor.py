@@ -12,7 +12,7 @@
 
 The values are those of the offline ``robustness_trace(formula, signal, truncate=True)`` of the
 whole stream, bit for bit: the value at step ``t`` is final once the sample at ``t +
-horizon(formula)`` has arrived, and `Monitor.finish` gives the last ones with every window
+Monitor.horizon`` has arrived (at most ``horizon(formula)``), and `Monitor.finish` gives the last ones with every window
 clipped at the last sample.
 """
 
@@ -92,6 +92,11 @@ class Verdicts:
         return int(self.steps.shape[0])
 
 
+def _seconds(value: float) -> str:
+    """A grid time as people write it (``0.3``, not ``0.30000000000000004``)."""
+    return repr(float(f"{value:.12g}"))
+
+
 class Monitor:
     """Online robustness of one formula over one stream or ``B`` streams in step.
 
@@ -163,7 +168,9 @@ class Monitor:
 
     @property
     def horizon(self) -> int:
-        """Steps after ``t`` that the value at ``t`` waits for."""
+        """Steps after ``t`` that the value at ``t`` waits for: at most
+        `stljax.horizon` of the formula (a past window's start gives some back:
+        ``O[2,5] F[0,3] x`` waits 1 step, not 3)."""
         return self.program.horizon
 
     @property
@@ -332,7 +339,7 @@ class Monitor:
                 )
             raise SignalError(
                 f"sample {step}: time stamp {show_value(stamps[i])} s, expected "
-                f"{show_value(float(expected[i]))} s (dt = {show_value(self.dt)} s); nothing "
+                f"{_seconds(float(expected[i]))} s (dt = {show_value(self.dt)} s); nothing "
                 f"of this chunk was taken"
             )
         self.start_time = start
