@@ -335,4 +335,5 @@ def test_doctests_of_the_monitor_module():
 def test_a_past_window_gives_back_its_start_in_waiting():
     monitor = Monitor("O[2,5] F[0,3] x >= 0", signals=["x"])
     assert monitor.horizon == 1 and stljax.horizon(monitor.formula) == 3
-    assert monitor.update([[0.0], [1.0]]).steps.tolist() == [0]
+    assert monitor.update([[0.0], [1.0]]).steps.tolist() == [0, 1]  # empty windows: -inf
+    assert monitor.update([[0.0], [1.0]]).steps.tolist() == [2]  # F[0,3] at 0 needs step 3
