@@ -52,7 +52,8 @@ READY, ABSORBED, ABSORBED_GAP = range(3)
 STATE = 3
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-_inline = numba.njit(cache=True, error_model="numpy")  # LLVM inlines them: numba-level inlining compiles slowly
+# small helpers: LLVM inlines them (numba's own inlining compiled the kernel 3x slower)
+_inline = numba.njit(cache=True, error_model="numpy")
 
 # Kind codes (`stljax.monitoring.program.KINDS`).
 _TRUE, _FALSE, _PRED, _NOT, _AND, _OR, _IMPLIES = 0, 1, 2, 3, 4, 5, 6

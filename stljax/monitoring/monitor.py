@@ -12,8 +12,8 @@
 
 The values are those of the offline ``robustness_trace(formula, signal, truncate=True)`` of the
 whole stream, bit for bit: the value at step ``t`` is final once the sample at ``t +
-Monitor.horizon`` has arrived (at most ``horizon(formula)``), and `Monitor.finish` gives the last ones with every window
-clipped at the last sample.
+Monitor.horizon`` has arrived (at most ``horizon(formula)``), and `Monitor.finish` gives the
+last ones with every window clipped at the last sample.
 """
 
 from __future__ import annotations
