@@ -3,6 +3,9 @@ a test that needs x64 uses a local ``jax.enable_x64(True)``. Warnings are errors
 
 import os
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import helpers
 import jax
@@ -67,6 +70,22 @@ settings.register_profile("ci", max_examples=100, deadline=None,
 settings.register_profile("dev", max_examples=25, deadline=None, derandomize=True,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def pytest_configure(config):
+    """With pytest-xdist workers, compile the numba kernels once per dtype before they start
+    (tests/warm_kernels.py, one process per dtype in parallel): each worker would otherwise
+    compile all of them itself. ``STLKIT_TEST_WARM=0`` skips it; a failure here is left to the
+    tests, which compile what they need and report what is wrong."""
+    if os.environ.get("PYTEST_XDIST_WORKER") or os.environ.get("STLKIT_TEST_WARM") == "0":
+        return
+    if not getattr(config.option, "numprocesses", None):
+        return
+    script = Path(__file__).with_name("warm_kernels.py")
+    runs = [subprocess.Popen([sys.executable, str(script), dtype], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL) for dtype in ("float32", "float64")]
+    for run in runs:
+        run.wait()
 
 
 @pytest.fixture(autouse=True)
