@@ -22,8 +22,9 @@ Measured, on one stream of standard normal samples:
 Also: a fleet of 10 000 streams fed one sample each per call (milliseconds per call), and the
 window width's effect on ``G[0,w] x > 0`` (microseconds per sample, chunks of 1 000).
 
-Sizes: 20 000 samples (rtamt: up to 2 000) and a fleet of 10 000 with ``STLKIT_BENCH_FULL=1``;
-small otherwise, so that CI's run stays quick. Run with ``-s`` to see the table::
+Sizes: 20 000 samples (rtamt: up to 3 500, enough to compare values past its warm-up) and a
+fleet of 10 000 with ``STLKIT_BENCH_FULL=1``; small otherwise, so that CI's run stays quick.
+Run with ``-s`` to see the table::
 
     STLKIT_BENCH_FULL=1 .venv/bin/pytest benchmarks/bench_monitor.py -s -p no:cacheprovider
 """
@@ -48,9 +49,9 @@ SIGNALS = ["x", "y"]
 FORMULAS = {
     "and": ("(x < 0.5) & (x > -0.5)", "(x < 0.5) and (x > -0.5)", 2_000),
     "G/F": ("G[0,1000](x > 0.5 -> F[0,100] x < 0)",
-            "always[0,1000]((x > 0.5) implies (eventually[0,100](x < 0)))", 2_000),
+            "always[0,1000]((x > 0.5) implies (eventually[0,100](x < 0)))", 3_500),
     "until": ("x > 0 U[0,1000] y > 0", "(x > 0) until[0,1000] (y > 0)", 10),
-    "H": ("H[0,1000](x > 0)", "historically[0,1000](x > 0)", 1_200),
+    "H": ("H[0,1000](x > 0)", "historically[0,1000](x > 0)", 1_500),
     "since": ("(x > 0) S[0,1000] (y > 0)", "(x > 0) since[0,1000] (y > 0)", 10),
 }
 ROWS: dict[str, dict[str, float]] = {}

@@ -359,6 +359,22 @@ def depth(formula: Formula) -> int:
 UNTIL_CONVENTIONS = ("inclusive", "strict")
 
 
+def conventions(formula: Formula) -> tuple[str, ...]:
+    """The until conventions that can change ``formula``'s values: both where it has an
+    until, release, since or trigger, else one (a parametrization need not run it twice)."""
+    binary = (Until, Release, Since, Trigger)
+
+    def has_binary(node: Formula) -> bool:
+        return isinstance(node, binary) or any(has_binary(c) for c in node.children)
+
+    return UNTIL_CONVENTIONS if has_binary(formula) else UNTIL_CONVENTIONS[:1]
+
+
+def with_conventions(formulas_: list[Formula]) -> list[tuple[Formula, str]]:
+    """``(formula, until)`` pairs over the conventions that matter (`conventions`)."""
+    return [(f, c) for f in formulas_ for c in conventions(f)]
+
+
 def _nanmin(values) -> float:
     """min with NaN propagation and +inf for no values."""
     out = math.inf

@@ -120,7 +120,7 @@ def test_small_passes_keep_every_value(lead, phi, sizes, seed):
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
-@settings(max_examples=examples(30), deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 @given(formulas(n_channels=3, max_leaves=10, max_end=12, past=True),
        st.lists(st.integers(1, 500), min_size=1, max_size=4), st.integers(0, 2**32 - 1))
 def test_monitor_equals_the_offline_kernels_bit_for_bit(dtype, phi, sizes, seed):

@@ -27,6 +27,7 @@ from helpers import formulas
 from helpers import reference_robustness
 from helpers import reference_trace
 from helpers import special_signal
+from helpers import with_conventions
 from hypothesis import HealthCheck
 from hypothesis import given
 from hypothesis import settings
@@ -158,8 +159,7 @@ WIDE = [
 
 
 @pytest.mark.parametrize("engine", CPU_ENGINES)
-@pytest.mark.parametrize("formula", WIDE, ids=str)
-@pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
+@pytest.mark.parametrize(("formula", "until_convention"), with_conventions(WIDE), ids=str)
 @pytest.mark.parametrize("truncate", [False, True])
 def test_every_window_path_matches(engine, formula, until_convention, truncate):
     rng = np.random.default_rng(len(str(formula)))
@@ -196,10 +196,11 @@ def _past_reference(formula, until_convention, truncate):
 
 
 @pytest.mark.parametrize("engine", CPU_ENGINES)
-@pytest.mark.parametrize(("formula", "truncate"), [  # truncation changes nothing at horizon 0
-    (f, truncate) for f in PAST_WIDE for truncate in ((False, True) if horizon(f) else (False,))
+@pytest.mark.parametrize(("formula", "until_convention", "truncate"), [
+    # truncation changes nothing at horizon 0, the convention nothing without since/trigger
+    (f, c, truncate) for f, c in with_conventions(PAST_WIDE)
+    for truncate in ((False, True) if horizon(f) else (False,))
 ], ids=str)
-@pytest.mark.parametrize("until_convention", UNTIL_CONVENTIONS)
 def test_every_past_window_path_matches_the_reference(engine, formula, until_convention,
                                                       truncate):
     signal, expected = _past_reference(formula, until_convention, truncate)

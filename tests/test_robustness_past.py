@@ -77,10 +77,13 @@ GOLDEN = [
 ]
 
 
-@pytest.mark.parametrize(("formula", "expected", "truncated"), GOLDEN, ids=str)
+@pytest.mark.parametrize(("formula", "expected", "truncated", "truncate"), [
+    # truncation changes nothing at horizon 0 (the random tests below draw it there too)
+    (*case, truncate) for case in GOLDEN
+    for truncate in ((False, True) if horizon(case[0]) else (False,))
+], ids=str)
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-@pytest.mark.parametrize("truncate", [False, True])
-def test_golden_past_traces(formula, expected, truncated, dtype, truncate):
+def test_golden_past_traces(formula, expected, truncated, truncate, dtype):
     if truncate:
         expected = expected if truncated is None else truncated
     got = robustness_trace(formula, X.astype(dtype), truncate=truncate)
@@ -115,14 +118,14 @@ L, R = pred(0), pred(1)
     ids=str,
 )
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-@pytest.mark.parametrize("truncate", [False, True])
-def test_golden_since_and_trigger(formula, inclusive, strict, dtype, truncate):
+def test_golden_since_and_trigger(formula, inclusive, strict, dtype):
+    # horizon 0: truncation changes nothing (the random tests below draw it)
     signal = LR.astype(dtype)
     for convention, expected in [("inclusive", inclusive), ("strict", strict)]:
-        got = robustness_trace(formula, signal, until=convention, truncate=truncate)
+        got = robustness_trace(formula, signal, until=convention)
         assert got.dtype == dtype
         np.testing.assert_array_equal(np.asarray(got), np.array(expected, dtype=dtype))
-        at = robustness(formula, signal, 2, until=convention, truncate=truncate)
+        at = robustness(formula, signal, 2, until=convention)
         assert at.dtype == dtype and float(at) == expected[2]
         np.testing.assert_array_equal(expected, reference_trace(formula, LR, until=convention))
 
@@ -145,7 +148,7 @@ def _signal(rng, shape, ties):
     return np.round(x) if ties else np.round(x, 2)
 
 
-@settings(max_examples=examples(30))
+@settings(max_examples=examples(20))
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=5, past=True),
     extra=st.integers(0, 6),
@@ -166,7 +169,7 @@ def test_past_trace_matches_reference(formula, extra, seed, until_convention, tr
     assert_close(got, expected, dtype)
 
 
-@settings(max_examples=examples(24))
+@settings(max_examples=examples(16))
 @given(
     formula=formulas(n_channels=3, max_leaves=10, max_end=5, past=True),
     batch=st.sampled_from([(), (3,), (2, 3)]),

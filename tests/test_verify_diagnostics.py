@@ -8,6 +8,7 @@ from helpers import examples
 from helpers import formulas
 from helpers import reference_robustness
 from helpers import tolerance
+from helpers import with_conventions
 from hypothesis import HealthCheck
 from hypothesis import given
 from hypothesis import settings
@@ -100,10 +101,9 @@ def test_binary_and_nested_operators(formula, until):
 P0, P1 = Predicate((0,), (1.0,), 0.0), Predicate((1,), (1.0,), 0.5)
 
 
-@pytest.mark.parametrize("until", UNTIL_CONVENTIONS)
 @pytest.mark.parametrize(
-    "formula",
-    [
+    ("formula", "until"),
+    with_conventions([
         Since(P0, P1, 1, 4),
         Trigger(P0, P1, 0, 3),
         Not(Since(P0, Predicate((1,), (-1.0,), 0.5), 0, None)),
@@ -112,7 +112,7 @@ P0, P1 = Predicate((0,), (1.0,), 0.0), Predicate((1,), (1.0,), 0.5)
         Historically(Once(Predicate((0, 1), (1.0, -2.0), 0.1), 0, 2), 1, 3),
         Once(P0 & P1, 3, 9),  # empty windows before time 3
         Always(Once(Eventually(P0, 0, 1), 2, 4) | Historically(P1, 6, None), 0, 4),
-    ],
+    ]),
     ids=str,
 )
 @pytest.mark.parametrize("t", [2, 7])
