@@ -142,16 +142,19 @@ def test_monitor_against_rtamt(name):
 
 
 def test_fleet_one_sample_per_stream():
+    """Timed once the streams are past the horizon (every call then gives each stream one
+    final value), over 100 calls."""
     spec = FORMULAS["G/F"][0]
     monitor = Monitor(spec, signals=SIGNALS, streams=FLEET)
     rng = np.random.default_rng(1)
-    samples = rng.normal(size=(40, FLEET, 2))
-    for i in range(20):  # warm-up, compile
-        monitor.update(samples[i])
+    warm = monitor.horizon + 10
+    monitor.update(rng.normal(size=(FLEET, warm, 2)))  # warm-up (and compile), as a chunk
+    samples = rng.normal(size=(100, FLEET, 2))
     start = time.perf_counter()
-    for i in range(20, 40):
-        monitor.update(samples[i])
-    ms = (time.perf_counter() - start) / 20 * 1e3
+    for sample in samples:
+        out = monitor.update(sample)
+    ms = (time.perf_counter() - start) / samples.shape[0] * 1e3
+    assert out.robustness.shape == (FLEET, 1)  # one final value per stream and call
     ROWS["fleet"] = {"ms_per_call": ms, "us_per_stream_sample": ms * 1e3 / FLEET}
     print(f"\nfleet of {FLEET}: {ms:.3f} ms per call ({ms * 1e3 / FLEET:.3f} us per "
           f"stream-sample)")
