@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pytest
 from helpers import examples
@@ -337,3 +338,25 @@ def test_a_past_window_gives_back_its_start_in_waiting():
     assert monitor.horizon == 1 and stljax.horizon(monitor.formula) == 3
     assert monitor.update([[0.0], [1.0]]).steps.tolist() == [0, 1]  # empty windows: -inf
     assert monitor.update([[0.0], [1.0]]).steps.tolist() == [2]  # F[0,3] at 0 needs step 3
+
+
+def test_read_only_and_writable_samples_share_one_compiled_step():
+    from stljax.monitoring import engine
+
+    signal = np.round(np.random.default_rng(5).normal(size=(30, 2)), 1)
+    readonly = signal.copy()
+    readonly.flags.writeable = False
+    spec = "G[0,3](x > 0) & ((x > 0) S[0,2] (y > 0))"
+    got = []
+    for first, then in ((signal, readonly), (readonly, signal)):
+        monitor = Monitor(spec, signals=["x", "y"])
+        values = [monitor.update(first[:10]).robustness, monitor.update(then[10:]).robustness,
+                  monitor.finish().robustness]
+        got.append(np.concatenate(values))
+    offline = stljax.robustness_trace(stljax.parse(spec, signals=["x", "y"]), signal,
+                                      truncate=True, engine="jax")
+    for values in got:
+        assert_bitwise(values, np.asarray(offline))
+    # one signature per dtype (each compiles for ~20 s): read-only samples
+    float64 = [s for s in engine.advance.signatures if s[10].dtype == numba.float64]
+    assert len(float64) == 1 and float64[0][10].mutable is False

@@ -284,9 +284,13 @@ def test_one_compiled_kernel_serves_every_formula():
     specs += [Once(pred(0), 0, k) | Trigger(pred(1), pred(0), 1, k + 2) for k in range(1, 3)]
     robustness(specs[0], signal, engine="native")
     before = len(native.evaluate_batch.signatures)
+    readonly = signal.copy()
+    readonly.flags.writeable = False  # as JAX's buffers and np.load's memory maps are
     for spec in specs:
         robustness(spec, signal, engine="native")
         robustness_trace(spec, signal, engine="native")
+        robustness_trace(spec, readonly, engine="native")
+        robustness(spec, signal[:, ::2], engine="native")  # not contiguous
     assert len(native.evaluate_batch.signatures) == before
 
 

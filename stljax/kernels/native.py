@@ -641,7 +641,10 @@ def run(
     prog = P.compile_program(plan, T, lo, hi, strict=strict, truncate=truncate)
     tab = tables(predicates, signal.dtype)
     out = aligned_empty((B, prog.n_out), signal.dtype)
-    signal = np.ascontiguousarray(signal)
+    signal = np.ascontiguousarray(signal).view()
+    # one compiled signature for read-only buffers (JAX's, np.load's) and writable ones: the
+    # interpreter compiles for ~20 s per signature
+    signal.flags.writeable = False
     fill = nan_fill()
 
     def piece(start: int, stop: int) -> None:

@@ -372,6 +372,11 @@ class Monitor:
         try:
             if entry is not None:
                 return entry(*args)
+            # compiled for read-only samples, the one signature per dtype that every call
+            # then uses (writable ones are the same to the machine code); ~20 s to compile
+            readonly = chunk.view()
+            readonly.flags.writeable = False
+            args = args[:10] + (readonly,) + args[11:]
             produced = engine.advance(*args)
         finally:
             restore_float_mode(before)
