@@ -24,6 +24,7 @@ from stljax.language.formula import Eventually
 from stljax.language.formula import Formula
 from stljax.language.formula import Release
 from stljax.language.formula import Until
+from stljax.language.horizon import horizon
 from stljax.monitoring import Monitor
 from stljax.monitoring.program import compile_program
 
@@ -197,15 +198,24 @@ def test_robust_satisfaction_intervals():
 def test_intervals_contain_every_final_value(phi, seed, split):
     phi = bounded_future(phi)
     rng = np.random.default_rng(seed)
-    signal = np.round(rng.normal(size=(16, 2)), 1)
+    signal = np.round(rng.normal(size=(16 + horizon(phi), 2)), 1)
     monitor = Monitor(phi)
     first = monitor.update(signal[:split], intervals=True)
-    rest = monitor.update(signal[split:])
-    final = np.concatenate([rest.robustness, monitor.finish().robustness])
-    final_steps = np.arange(first.pending_steps[0] if len(first.pending_steps) else 0, 16)
+    rest = monitor.update(signal[split:])  # the stream goes on until the pending are final
+    assert set(first.pending_steps) <= set(rest.steps)
     for step, low, high in zip(first.pending_steps, first.lower, first.upper, strict=True):
-        value = final[list(final_steps).index(step)]
+        value = rest.robustness[list(rest.steps).index(step)]
         assert math.isnan(value) or low <= value <= high
+
+
+def test_intervals_assume_the_stream_goes_on():
+    # finish() clips the windows at the end: F[1,2] true of the last step reads nothing (-inf),
+    # which no sample could give had the stream gone on
+    monitor = Monitor("x > 0 & F[1,2] true", signals=["x"])
+    pending = monitor.update([[1.0], [2.0]], intervals=True)
+    assert pending.pending_steps.tolist() == [0, 1]
+    assert pending.lower.tolist() == [1.0, 2.0] and pending.upper.tolist() == [1.0, 2.0]
+    assert monitor.finish().robustness.tolist() == [1.0, -math.inf]
 
 
 def test_explain_names_the_deciding_predicate():
@@ -360,3 +370,24 @@ def test_read_only_and_writable_samples_share_one_compiled_step():
     # one signature per dtype (each compiles for ~20 s): read-only samples
     float64 = [s for s in engine.advance.signatures if s[10].dtype == numba.float64]
     assert len(float64) == 1 and float64[0][10].mutable is False
+
+
+@pytest.mark.parametrize("spec", [
+    "!(x > 0) U[0,3] false", "(x > 0) U[0,3] (y > 0)", "(x > 0) U[1,3] false",
+    "(x > 0) S[0,3] false", "(x > 0) S[0,3] (y > 0)", "(x > 0) S[1,3] false", "(x > 0) S false",
+    "(x > 0) trigger[0,3] true", "(x > 0) R[0,3] true", "O[0,2]((x > 0) S[0,2] (y > 0))",
+])
+@pytest.mark.parametrize("until", ["inclusive", "strict"])
+def test_a_nan_no_time_reads_is_not_in_the_value(spec, until):
+    # a left operand's sample right before the window's start (strict since) or at its end
+    # (until, where finish clips the window) is read by no time of the window
+    phi = stljax.parse(spec, signals=["x", "y"])
+    base = np.round(np.random.default_rng(9).normal(size=(8, 2)), 1)
+    for row in range(8):
+        for channel in range(2):
+            signal = base.copy()
+            signal[row, channel] = np.nan
+            expected = reference_trace(phi, signal, until=until, truncate=True)
+            for sizes in ([1], [8], [3, 5]):
+                got = run_monitor(Monitor(phi, until=until), signal, sizes)
+                np.testing.assert_array_equal(got, expected, err_msg=f"{row} {channel} {sizes}")

@@ -441,19 +441,25 @@ def _absorb_pair(c0, c1, hi, w, shift, end, dual, strict, since, base, row, col,
     hr = base + w
     vbase = base + w + 1
     vr = vbase + w
+    # Times outside the signal (before 0, from ``end`` on) are no elements at all, not
+    # identity elements: composed with an identity, a NaN held value (a left operand that no
+    # time of the window reads) would turn the value into NaN. They form a prefix (since) or
+    # a suffix (until) of the times, so a range of them is empty iff both its ends are.
     for v_time in range(ints[row, col], hi + 1):
         u = v_time - shift
         j = v_time % w
         ok = _valid(u, end)
         sl = _slot(nodes, c0, u) if ok else 0
         sr = _slot(nodes, c1, u) if ok else 0
-        for s in range(B):
+        after = j != 0 and _valid(u - 1, end)  # the current block holds an element already
+        # (outside with j != 0: nothing to add to the running composition)
+        for s in range(B if ok or j == 0 else 0):
             if ok:
                 h, wh, v, wv = _pair(vals[sl, s], wits[sl, s] if explain else -1, vals[sr, s],
                                      wits[sr, s] if explain else -1, strict, dual)
             else:
                 h, wh, v, wv = h_ident, -1, v_ident, -1
-            if j != 0:
+            if after:
                 if since:
                     h, wh, v, wv = _after(aux[hr, s], auxw[hr, s] if explain else -1,
                                           aux[vr, s], auxw[vr, s] if explain else -1,
@@ -473,6 +479,7 @@ def _absorb_pair(c0, c1, hi, w, shift, end, dual, strict, since, base, row, col,
                 ok = _valid(ui, end)
                 sl = _slot(nodes, c0, ui) if ok else 0
                 sr = _slot(nodes, c1, ui) if ok else 0
+                rest = i != w - 1 and (_valid(ui + 1, end) or _valid(u, end))
                 for s in range(B):
                     if ok:
                         h, wh, v, wv = _pair(vals[sl, s], wits[sl, s] if explain else -1,
@@ -480,11 +487,13 @@ def _absorb_pair(c0, c1, hi, w, shift, end, dual, strict, since, base, row, col,
                                              strict, dual)
                     else:
                         h, wh, v, wv = h_ident, -1, v_ident, -1
-                    if i != w - 1:
+                    if rest:
                         lh, lwh = aux[base + i + 1, s], auxw[base + i + 1, s] if explain else -1
                         lv, lwv = aux[vbase + i + 1, s], auxw[vbase + i + 1, s] if explain \
                             else -1
-                        if since:
+                        if not ok:
+                            h, wh, v, wv = lh, lwh, lv, lwv
+                        elif since:
                             h, wh, v, wv = _after(h, wh, v, wv, lh, lwh, lv, lwv, dual)
                         else:
                             h, wh, v, wv = _then(h, wh, v, wv, lh, lwh, lv, lwv, dual)
@@ -497,12 +506,15 @@ def _absorb_pair(c0, c1, hi, w, shift, end, dual, strict, since, base, row, col,
 
 
 @_inline
-def _query_pair(s, lo, w, base, dual, since, explain, aux, auxw):
-    """The value of the composition over the shifted times ``lo..lo+w-1`` (all taken)."""
+def _query_pair(s, lo, w, base, dual, since, parts, explain, aux, auxw):
+    """The value of the composition over the shifted times ``lo..lo+w-1`` (all taken):
+    ``parts`` (`_parts`) says which of its two pieces hold elements."""
     j = lo % w
     vbase = base + w + 1
-    if j == 0:
-        return aux[vbase, s], (auxw[vbase, s] if explain else -1)
+    if j == 0 or parts == 1:  # one block, or the earlier piece alone
+        return aux[vbase + j, s], (auxw[vbase + j, s] if explain else -1)
+    if parts == 2:  # the later piece alone
+        return aux[vbase + w, s], (auxw[vbase + w, s] if explain else -1)
     hA, whA = aux[base + j, s], auxw[base + j, s] if explain else -1
     vA, wvA = aux[vbase + j, s], auxw[vbase + j, s] if explain else -1
     hB, whB = aux[base + w, s], auxw[base + w, s] if explain else -1
@@ -512,6 +524,22 @@ def _query_pair(s, lo, w, base, dual, since, explain, aux, auxw):
     else:
         h, wh, v, wv = _then(hA, whA, vA, wvA, hB, whB, vB, wvB, dual)
     return v, wv
+
+
+@_inline
+def _parts(lo, w, shift, end):
+    """Which pieces of the window ``lo..lo+w-1`` (shifted) hold times inside the signal: 0
+    both, 1 the earlier (the last complete block's suffix), 2 the later (the current block)."""
+    j = lo % w
+    if j == 0:
+        return 1
+    a0, a1 = lo - shift, lo - j + w - 1 - shift
+    b0, b1 = a1 + 1, lo + w - 1 - shift
+    if not (_valid(b0, end) or _valid(b1, end)):
+        return 1
+    if not (_valid(a0, end) or _valid(a1, end)):
+        return 2
+    return 0
 
 
 @_jit
@@ -543,8 +571,9 @@ def _binary_blocks(row, c0, c1, t0, t1, a, b, since, end, dual, strict, consts, 
             g_shift = a - 1 if since else 0
             _absorb(c0, g_hi + g_shift, a, g_shift, end, not dual, gap, row, ABSORBED_GAP,
                     consts, nodes, explain, vals, wits, aux, auxw, ints)
+        parts = _parts(hi - w + 1, w, shift, end)
         for s in range(B):
-            v, wv = _query_pair(s, hi - w + 1, w, base, dual, since, explain, aux, auxw)
+            v, wv = _query_pair(s, hi - w + 1, w, base, dual, since, parts, explain, aux, auxw)
             if a > 0:
                 g, wg = _query(s, g_hi + g_shift - a + 1, a, gap, not dual, explain, aux, auxw)
                 x = _op(g, v, not dual)
@@ -581,9 +610,9 @@ def _since(row, c0, c1, t0, t1, a, dual, strict, consts, nodes, explain, vals, w
             previous = empty if u == 0 else aux[r_row, s]
             wp = -1 if u == 0 or not explain else auxw[r_row, s]
             # ties go to the earlier samples: the running value's, then the earliest left
-            if strict:  # max(r, min(l, previous))
-                x = _op(left, previous, is_min)
-                wx = wp if _keeps(x, previous) else wl
+            if strict:  # max(r, min(l, previous)); at time 0 no l: (0, t] starts after it
+                x = previous if u == 0 else _op(left, previous, is_min)
+                wx = wp if u == 0 or _keeps(x, previous) else wl
                 state = _op(right, x, not is_min)
                 ws = wx if _keeps(state, x) else wr
             else:  # min(l, max(r, previous))

@@ -68,7 +68,8 @@ class Verdicts:
         pending_steps: with ``intervals``, ``(p,)`` the steps not final yet.
         lower, upper: with ``intervals``, ``(p,)`` / ``(B, p)`` robust satisfaction intervals:
             the range of values still possible at each pending step, whatever samples come
-            (Deshmukh et al., FMSD 2017).
+            until it is final (Deshmukh et al., FMSD 2017); `finish` clips the windows at
+            the end of the stream instead, which can give a value outside (an empty window).
     """
 
     steps: np.ndarray
