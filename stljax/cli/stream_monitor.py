@@ -242,14 +242,6 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
 # ---------------------------------------------------------------------------------------------
 # Streams
 

@@ -164,7 +164,8 @@ def flat_source(struct: Structure, channels: Sequence[tuple[int, ...]], dtype: s
         elif kind in (P.PMIN, P.PMAX):
             steps += _past_window_step(k, kind == P.PMIN, nodes[c0], channels, row_of)
         elif kind == P.SINCE:
-            steps += _since_step(k, None if c0 < 0 else nodes[c0], nodes[c1], channels, row_of)
+            steps += _until_step(k, None if c0 < 0 else nodes[c0], nodes[c1], channels, row_of,
+                                  past=True)
         else:  # pragma: no cover (is_flat admits nothing else)
             raise ValueError(f"instruction kind {kind} in a flat program")
     return _FLAT_HEADER.format(dtype=dtype, jit=_JIT.format(signature=""),
@@ -192,23 +193,27 @@ def _window_step(k: int, is_min: bool, node: PlanNode, channels: Sequence[tuple[
 
 
 def _until_step(k: int, left: PlanNode | None, right: PlanNode,
-                channels: Sequence[tuple[int, ...]], row_of: dict[int, int]) -> list[str]:
+                channels: Sequence[tuple[int, ...]], row_of: dict[int, int], *,
+                past: bool = False) -> list[str]:
     """``left U[a, b] right`` at ``t = ops[k, 1]``: the held minimum of left from ``t``, the
     best ``min(right, held)`` from ``t + a`` to ``e_hi = ops[k, 7]`` (left up to ``t' - 1``
-    when strict), as `stljax.kernels.native._until` at one time."""
+    when strict), as `stljax.kernels.native._until` at one time. ``past``: ``left S[a, b]
+    right``, the same backwards in time (``t >= a``: the program gives a FILL before), from
+    ``t - a`` down to ``ops[k, 7]`` (left down to ``t' + 1`` when strict)."""
     rows = sorted(set(_node_rows(right, channels, row_of))
                   | set(() if left is None else _node_rows(left, channels, row_of)))
     left_value = "INF" if left is None else _expression(left, channels, row_of)
     right_value = _expression(right, channels, row_of)
+    sign, step, last = ("-", ", -1", f"ops[{k}, 7] - 1") if past else ("+", "", f"ops[{k}, 7] + 1")
     pad = "        "
     lines = [f"{pad}t0 = ops[{k}, 1]",
-             f"{pad}first = t0 + ops[{k}, 5]",
+             f"{pad}first = t0 {sign} ops[{k}, 5]",
              f"{pad}held = INF",
              f"{pad}best = -INF",
-             f"{pad}for u in range(t0, first):"]
+             f"{pad}for u in range(t0, first{step}):"]
     lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
     lines += [f"{pad}    held = min(held, {left_value})"]
-    lines += [f"{pad}for u in range(first, ops[{k}, 7] + 1):"]
+    lines += [f"{pad}for u in range(first, {last}{step}):"]
     lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
     lines += [f"{pad}    if strict:",
               f"{pad}        best = max(best, min({right_value}, held))",
@@ -239,34 +244,6 @@ def _past_window_step(k: int, is_min: bool, node: PlanNode,
     return lines
 
 
-def _since_step(k: int, left: PlanNode | None, right: PlanNode,
-                channels: Sequence[tuple[int, ...]], row_of: dict[int, int]) -> list[str]:
-    """``left S[a, b] right`` at ``t = ops[k, 1]`` (``>= a``: the program gives a FILL
-    before), `_until_step` backwards in time: the held minimum of left from ``t`` down, the
-    best ``min(right, held)`` from ``t - a`` down to ``v0 = ops[k, 7]`` (left down to
-    ``t' + 1`` when strict)."""
-    rows = sorted(set(_node_rows(right, channels, row_of))
-                  | set(() if left is None else _node_rows(left, channels, row_of)))
-    left_value = "INF" if left is None else _expression(left, channels, row_of)
-    right_value = _expression(right, channels, row_of)
-    pad = "        "
-    lines = [f"{pad}t0 = ops[{k}, 1]",
-             f"{pad}first = t0 - ops[{k}, 5]",
-             f"{pad}held = INF",
-             f"{pad}best = -INF",
-             f"{pad}for u in range(t0, first, -1):"]
-    lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
-    lines += [f"{pad}    held = min(held, {left_value})"]
-    lines += [f"{pad}for u in range(first, ops[{k}, 7] - 1, -1):"]
-    lines += [f"{pad}    x{r} = planes[{r}, u]" for r in rows]
-    lines += [f"{pad}    if strict:",
-              f"{pad}        best = max(best, min({right_value}, held))",
-              f"{pad}        held = min(held, {left_value})",
-              f"{pad}    else:",
-              f"{pad}        held = min(held, {left_value})",
-              f"{pad}        best = max(best, min({right_value}, held))",
-              f"{pad}v{k} = best"]
-    return lines
 
 
 def _rows(channels: Sequence[tuple[int, ...]]) -> dict[int, int]:
