@@ -143,7 +143,9 @@ def _cases():
                 for dtype in ("float32", "float64"):
                     for n in (1, 1_000, 100_000):
                         for T in (200, 1_000):
-                            big = n * T > MAX_STEPS
+                            # quick mode (CI's one run): the smallest and the largest
+                            # size below MAX_STEPS (each shape compiles the JAX kernels)
+                            big = n * T > MAX_STEPS or (n, T) in ((1, 1_000), (1_000, 200))
                             skip = pytest.mark.skipif(big and not FULL, reason="STLKIT_BENCH_FULL")
                             yield pytest.param(engine, spec, mode, dtype, n, T, marks=[skip],
                                                id=f"{engine}-{spec}-{mode}-{dtype}-N{n}-T{T}")

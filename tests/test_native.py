@@ -1,13 +1,12 @@
-"""The CPU engines (`stljax.kernels.native`, `stljax.kernels.fused`) against the JAX kernels, and
-the native
-engine's selection.
+"""The CPU engines (`stljax.kernels.native`, `stljax.kernels.fused`) against the JAX kernels and
+the slow reference, and the native engine's selection.
 
 `test_robustness.py` runs every reference test under every engine; here the CPU engines are
 compared with the JAX kernels value for value (NaN, infinities and huge samples included) on
-random formulas and signals and on windows that take every path of the loops (doubling, van
-Herk blocks, block until, suffix scans, flat kernels), and the choice that ``engine="auto"``
-makes is checked. Formulas with past-time operators are compared with the slow reference
-(NaN and infinite samples included) on the same paths.
+random formulas and signals, with the slow reference on random formulas with past-time
+operators (NaN and infinite samples included) and on windows that take every path of the
+loops (doubling, van Herk blocks, block until, suffix scans, flat kernels; every work buffer
+NaN-filled), and the choice that ``engine="auto"`` makes is checked.
 """
 
 from __future__ import annotations
@@ -158,18 +157,6 @@ WIDE = [
 ]
 
 
-@pytest.mark.parametrize("engine", CPU_ENGINES)
-@pytest.mark.parametrize(("formula", "until_convention"), with_conventions(WIDE), ids=str)
-@pytest.mark.parametrize("truncate", [False, True])
-def test_every_window_path_matches(engine, formula, until_convention, truncate):
-    rng = np.random.default_rng(len(str(formula)))
-    signal = special_signal(rng, (4, horizon(formula) + 150, 2), np.float64, False)
-    options = {"until": until_convention, "truncate": truncate, "engine": engine}
-    assert_same_values(*engine_outputs(robustness_trace, formula, signal, **options))
-    for t in (0, 7):
-        assert_same_values(*engine_outputs(robustness, formula, signal, t=t, **options))
-
-
 PAST_WIDE = [
     Once(pred(0), 3, 80),  # van Herk blocks after the times whose window starts at 0
     Historically(pred(0), 2, 40),  # doubling
@@ -187,7 +174,7 @@ PAST_WIDE = [
 
 
 @functools.cache
-def _past_reference(formula, until_convention, truncate):
+def _wide_reference(formula, until_convention, truncate):
     rng = np.random.default_rng(len(str(formula)))
     signal = special_signal(rng, (2, horizon(formula) + 100, 2), np.float64, False)
     options = {"until": until_convention, "truncate": truncate}
@@ -197,13 +184,12 @@ def _past_reference(formula, until_convention, truncate):
 
 @pytest.mark.parametrize("engine", CPU_ENGINES)
 @pytest.mark.parametrize(("formula", "until_convention", "truncate"), [
-    # truncation changes nothing at horizon 0, the convention nothing without since/trigger
-    (f, c, truncate) for f, c in with_conventions(PAST_WIDE)
-    for truncate in ((False, True) if horizon(f) else (False,))
+    # the convention changes nothing without until/since, truncation nothing at horizon 0
+    (f, c, truncate) for f, c in with_conventions(WIDE + PAST_WIDE)
+    for truncate in ((False, True) if horizon(f) or f in WIDE else (False,))
 ], ids=str)
-def test_every_past_window_path_matches_the_reference(engine, formula, until_convention,
-                                                      truncate):
-    signal, expected = _past_reference(formula, until_convention, truncate)
+def test_every_window_path_matches_the_reference(engine, formula, until_convention, truncate):
+    signal, expected = _wide_reference(formula, until_convention, truncate)
     options = {"until": until_convention, "truncate": truncate, "engine": engine}
     with native.nan_filled_buffers():
         trace = np.asarray(robustness_trace(formula, signal, **options))
