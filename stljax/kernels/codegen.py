@@ -177,13 +177,19 @@ def _window_step(k: int, is_min: bool, node: PlanNode, channels: Sequence[tuple[
                  row_of: dict[int, int]) -> list[str]:
     """Always (``is_min``) or eventually at ``t = ops[k, 1]`` over ``[t + a, min(t + b,
     last)]`` (``b < 0``: to ``last``) of the pointwise ``node``, reduced in the same loop."""
+    return _reduce_step(k, is_min, node, channels, row_of, [
+        f"s = ops[{k}, 1] + ops[{k}, 5]",
+        f"e = ops[{k}, 7] if ops[{k}, 6] < 0 else min(ops[{k}, 1] + ops[{k}, 6], ops[{k}, 7])"])
+
+
+def _reduce_step(k: int, is_min: bool, node: PlanNode, channels: Sequence[tuple[int, ...]],
+                 row_of: dict[int, int], bounds: list[str]) -> list[str]:
+    """The min (``is_min``) or max of the pointwise ``node`` over the times ``s..e`` that the
+    ``bounds`` lines set, in one loop: `_window_step`, `_past_window_step`."""
     op, start = ("minimum", "INF") if is_min else ("maximum", "-INF")
     rows = _node_rows(node, channels, row_of)
     pad = "        "
-    lines = [f"{pad}s = ops[{k}, 1] + ops[{k}, 5]",
-             f"{pad}e = ops[{k}, 7] if ops[{k}, 6] < 0 else min(ops[{k}, 1] + ops[{k}, 6], "
-             f"ops[{k}, 7])",
-             f"{pad}acc = {start}"]
+    lines = [pad + line for line in bounds] + [f"{pad}acc = {start}"]
     lines += [f"{pad}r{r} = planes[{r}][s : e + 1]" for r in rows]
     lines += [f"{pad}for u in range(e - s + 1):"]
     lines += [f"{pad}    x{r} = r{r}[u]" for r in rows]
@@ -230,18 +236,9 @@ def _past_window_step(k: int, is_min: bool, node: PlanNode,
     """Historically (``is_min``) or once at ``t = ops[k, 1]`` over ``[max(0, t - b), t - a]``
     (``b < 0``: from 0) of the pointwise ``node``, reduced in the same loop (the program gives
     a FILL for ``t < a``, an empty window)."""
-    op, start = ("minimum", "INF") if is_min else ("maximum", "-INF")
-    rows = _node_rows(node, channels, row_of)
-    pad = "        "
-    lines = [f"{pad}e = ops[{k}, 1] - ops[{k}, 5]",
-             f"{pad}s = 0 if ops[{k}, 6] < 0 else max(0, ops[{k}, 1] - ops[{k}, 6])",
-             f"{pad}acc = {start}"]
-    lines += [f"{pad}r{r} = planes[{r}][s : e + 1]" for r in rows]
-    lines += [f"{pad}for u in range(e - s + 1):"]
-    lines += [f"{pad}    x{r} = r{r}[u]" for r in rows]
-    lines += [f"{pad}    acc = {op}(acc, {_expression(node, channels, row_of)})",
-              f"{pad}v{k} = acc"]
-    return lines
+    return _reduce_step(k, is_min, node, channels, row_of, [
+        f"e = ops[{k}, 1] - ops[{k}, 5]",
+        f"s = 0 if ops[{k}, 6] < 0 else max(0, ops[{k}, 1] - ops[{k}, 6])"])
 
 
 
