@@ -6,6 +6,7 @@ from stljax.errors import ParseError
 from stljax.errors import RegionError
 from stljax.errors import SignalError
 from stljax.errors import TrajectoryFileError
+from stljax.fleet.run import verify
 from stljax.kernels.robustness import ENGINES
 from stljax.kernels.robustness import UNTIL_CONVENTIONS
 from stljax.kernels.robustness import robustness
@@ -52,7 +53,6 @@ from stljax.smooth.bound import smooth_error_bound
 from stljax.smooth.robustness import smooth_robustness
 from stljax.smooth.robustness import smooth_robustness_trace
 from stljax.verification.diagnostics import critical
-from stljax.verification.pipeline import verify
 from stljax.verification.results import Status
 from stljax.verification.results import Summary
 from stljax.verification.results import VerificationResult

@@ -180,8 +180,10 @@ def _verify(
         "invalid_channel": np.full(n, -1, dtype=np.int64),
     }
     seen = np.zeros(n, dtype=bool)
+    messages: dict[int, str] = {}
     for part in plan.run(source, diagnostics=diagnostics, progress=progress):
         seen[part.indices] = True
+        messages.update((int(part.indices[k]), text) for k, text in part.messages.items())
         for name, values in arrays.items():
             values[part.indices] = getattr(part, name)
         if on_chunk is not None:
@@ -198,6 +200,7 @@ def _verify(
         signals=None if signals is None else tuple(signals),
         devices=plan.placement.count,
         dtype=plan.dtype,
+        messages=messages,
         **arrays,
     )
 
@@ -261,13 +264,17 @@ class _Plan:
         lengths, widths = source.lengths, source.channels
         problem = np.zeros(len(source), dtype=bool)
         problem[np.fromiter(source.problems, dtype=np.int64)] = True
-        wrong = ~requirements.channels_ok(widths) & ~problem
-        short = (lengths < requirements.length) & ~problem & ~wrong
-        good = ~(problem | wrong | short)
+        fault = np.zeros(len(source), dtype=bool)
+        fault[np.fromiter(source.faults, dtype=np.int64)] = True
+        fault &= ~problem
+        wrong = ~requirements.channels_ok(widths) & ~problem & ~fault
+        short = (lengths < requirements.length) & ~problem & ~fault & ~wrong
+        good = ~(problem | fault | wrong | short)
         rejected = tuple(
             (np.flatnonzero(mask), reason)
             for mask, reason in (
                 (problem, Invalid.NOT_AN_ARRAY),
+                (fault, Invalid.BAD_INPUT),
                 (wrong, Invalid.CHANNELS),
                 (short, Invalid.TOO_SHORT),
             )
@@ -313,6 +320,8 @@ class _Plan:
                 indices, reason, lengths=source.lengths[indices],
                 channels=source.channels[indices], requirements=self.requirements,
                 dtype=self.dtype,
+                messages=([source.faults[int(i)] for i in indices]
+                          if reason == Invalid.BAD_INPUT else None),
             )
         if progress is not None:
             progress(done, total)

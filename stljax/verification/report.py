@@ -14,6 +14,13 @@ invalid).
   streamed, the summary is written at the end. Non-finite robustness is written as ``null``
   (NaN) or the strings ``"inf"``/``"-inf"`` (JSON has no infinities).
 * ``.jsonl``: one JSON object per line, rows only.
+* ``.parquet``: one row group per chunk (pyarrow, ``stlkit[fleet]``); robustness float64 (NaN
+  where invalid), missing steps and times null. An interrupted run's file is closed with the
+  rows finished, so it reads back.
+
+Rows of tables (`stljax.fleet`) name their ``file`` (when several files were read) and the
+``row`` of their first sample in it instead of the ``index``, so they join back onto a fleet's
+metadata.
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ from stljax.verification.results import VerificationResult
 
 __all__ = ["OUTPUT_SUFFIXES", "ResultWriter", "format_summary"]
 
-OUTPUT_SUFFIXES = (".csv", ".json", ".jsonl")
+OUTPUT_SUFFIXES = (".csv", ".json", ".jsonl", ".parquet")
 
 _FIELDS = (
     "trajectory", "index", "status", "robustness", "critical_step", "critical_time",
@@ -138,14 +145,18 @@ class ResultWriter:
         ids: trajectory labels, or None for indices.
         signals: channel names for printing predicates and reasons.
         dt: sampling period, seconds; adds the ``critical_time`` column.
+        tables: rows come from tables: a ``row`` column instead of ``index``.
+        files: and from several files: a ``file`` column first.
 
     Raises:
-        ValueError: unknown extension; OSError: the file cannot be created.
+        ValueError: unknown extension; OSError: the file cannot be created; ImportError:
+            ``.parquet`` without pyarrow.
     """
 
     def __init__(
         self, path: str | os.PathLike, *, formula: Formula, ids: Sequence[str] | None = None,
-        signals: Sequence[str] | None = None, dt: float | None = None,
+        signals: Sequence[str] | None = None, dt: float | None = None, tables: bool = False,
+        files: bool = False,
     ) -> None:
         self.path = Path(path)
         self.kind = self.path.suffix.lower()
@@ -158,10 +169,16 @@ class ResultWriter:
         self.signals = None if signals is None else tuple(signals)
         self.dt = dt
         self.labels = [predicate_label(p, self.signals) for p in critical_predicates(formula)]
-        self.fields = [f for f in _FIELDS if f != "critical_time" or dt is not None]
-        self.handle = open(self.path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        fields = [f for f in _FIELDS if f != "critical_time" or dt is not None]
+        if tables:
+            fields[fields.index("index")] = "row"
+        self.fields = (["file"] if files else []) + fields
         self.rows = 0
         self.single = False  # the results are float32 (from the chunks written)
+        if self.kind == ".parquet":
+            self.handle = _ParquetRows(self.path, self.fields)
+            return
+        self.handle = open(self.path, "w", newline="", encoding="utf-8")  # noqa: SIM115
         if self.kind == ".csv":
             csv.writer(self.handle).writerow(self.fields)
         elif self.kind == ".json":
@@ -169,11 +186,20 @@ class ResultWriter:
             self.handle.write(f'{{\n"spec": {spec},\n"dt": {json.dumps(dt)},\n"trajectories": [')
         self.handle.flush()
 
-    def write(self, part: ChunkResult) -> None:
-        """Append the rows of one chunk (in the chunk's order) and flush."""
+    def write(
+        self, part: ChunkResult, *, ids: Sequence[str] | None = None,
+        files: Sequence[str] | None = None, rows: np.ndarray | None = None,
+    ) -> None:
+        """Append the rows of one chunk (in the chunk's order) and flush; ``ids``, ``files``
+        and ``rows`` (first rows in their files) label this chunk's rows when given (tables:
+        a task's), else its indices label them."""
         buffer = io.StringIO()
         self.single = part.dtype == np.float32
-        rows = self._rows(part)
+        if self.kind == ".parquet":
+            self.handle.write(self._columns(part, ids, files, rows))
+            self.rows += len(part)
+            return
+        rows = self._rows(part, ids, files, rows)
         if self.kind == ".csv":
             writer = csv.writer(buffer)
             for row in rows:
@@ -193,6 +219,9 @@ class ResultWriter:
         """Finish the file (the JSON summary needs ``summary``; None leaves it out)."""
         if self.handle.closed:
             return
+        if self.kind == ".parquet":
+            self.handle.close()
+            return
         if self.kind == ".json":
             self.handle.write("\n]")
             if summary is not None:
@@ -201,15 +230,17 @@ class ResultWriter:
             self.handle.write("\n}\n")
         self.handle.close()
 
-    def _rows(self, part: ChunkResult) -> Iterator[dict]:
+    def _rows(self, part: ChunkResult, ids=None, files=None, rows=None) -> Iterator[dict]:
         single = self.single
         for k, i in enumerate(part.indices.tolist()):
             status = Status(int(part.status[k]))
             step = int(part.critical_time[k])
             predicate = int(part.critical_predicate[k])
             yield {
-                "trajectory": self.ids[i] if self.ids is not None else str(i),
+                "file": files[k] if files is not None else "",
+                "trajectory": self._id(k, i, ids),
                 "index": i,
+                "row": int(rows[k]) if rows is not None else i,
                 "status": status.label,
                 "robustness": _shortest(float(part.robustness[k]), single=single),
                 "critical_step": step if step >= 0 else None,
@@ -219,6 +250,71 @@ class ResultWriter:
                 "critical_predicate": self.labels[predicate] if predicate >= 0 else "",
                 "reason": part.reason(k, self.signals) if status == Status.INVALID else "",
             }
+
+
+    def _id(self, k: int, i: int, ids) -> str:
+        if ids is not None:
+            return ids[k]
+        return self.ids[i] if self.ids is not None else str(i)
+
+    def _columns(self, part: ChunkResult, ids, files, rows) -> dict[str, object]:
+        """One chunk as columns (the Parquet row group)."""
+        steps = part.critical_time
+        found = steps >= 0
+        invalid = part.status == Status.INVALID
+        labels = np.array(self.labels + [""], dtype=object)
+        columns = {
+            "file": list(files) if files is not None else [""] * len(part),
+            "trajectory": [self._id(k, i, ids) for k, i in enumerate(part.indices.tolist())],
+            "index": part.indices,
+            "row": np.asarray(rows if rows is not None else part.indices, dtype=np.int64),
+            "status": [Status(int(v)).label for v in part.status.tolist()],
+            "robustness": np.asarray(part.robustness, dtype=np.float64),
+            "critical_step": (steps, ~found),
+            "critical_time": (np.round(steps * (self.dt or 0.0), 9), ~found),
+            "critical_predicate": labels[part.critical_predicate].tolist(),
+            "reason": [part.reason(k, self.signals) if invalid[k] else ""
+                       for k in range(len(part))],
+        }
+        return {name: columns[name] for name in self.fields}
+
+
+class _ParquetRows:
+    """A Parquet file written one row group per chunk (`ResultWriter`)."""
+
+    def __init__(self, path: Path, fields: list[str]) -> None:
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:  # pragma: no cover - the test extra installs it
+            raise ImportError("--out .parquet needs pyarrow: pip install 'stlkit[fleet]'") from None
+        self.pa = pa
+        kinds = {"file": pa.string(), "trajectory": pa.string(), "index": pa.int64(),
+                 "row": pa.int64(), "status": pa.string(), "robustness": pa.float64(),
+                 "critical_step": pa.int64(), "critical_time": pa.float64(),
+                 "critical_predicate": pa.string(), "reason": pa.string()}
+        self.schema = pa.schema([(name, kinds[name]) for name in fields])
+        self.writer = pq.ParquetWriter(path, self.schema)
+        self.closed = False
+
+    def write(self, columns: dict[str, object]) -> None:
+        pa = self.pa
+        arrays = []
+        for field in self.schema:
+            value = columns[field.name]
+            if isinstance(value, tuple):  # (values, null mask)
+                arrays.append(pa.array(value[0], type=field.type, mask=value[1]))
+            else:
+                arrays.append(pa.array(value, type=field.type))
+        self.writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
+
+    def flush(self) -> None:
+        """Row groups are on disk once written; the footer comes with `close`."""
+
+    def close(self) -> None:
+        if not self.closed:
+            self.writer.close()
+            self.closed = True
 
 
 def _shortest(value: float | None, *, single: bool) -> float | None:

@@ -9,8 +9,10 @@ counts of a `Summary` always add up to the number of trajectories.
 from __future__ import annotations
 
 import enum
+from collections.abc import Mapping
 from collections.abc import Sequence
 from dataclasses import dataclass
+from dataclasses import field
 
 import numpy as np
 
@@ -58,6 +60,7 @@ class Invalid(enum.IntEnum):
     CHANNELS = 4
     NOT_AN_ARRAY = 5
     NAN_ROBUSTNESS = 6
+    BAD_INPUT = 7
 
     @property
     def label(self) -> str:
@@ -72,6 +75,7 @@ _INVALID_LABELS = {
     Invalid.CHANNELS: "wrong channel count",
     Invalid.NOT_AN_ARRAY: "not a (T, n) array",
     Invalid.NAN_ROBUSTNESS: "NaN robustness",
+    Invalid.BAD_INPUT: "bad input",
 }
 
 
@@ -109,12 +113,15 @@ class Requirements:
 
     def describe(
         self, code: Invalid, *, length: int, channels: int, step: int, channel: int,
-        signals: Sequence[str] | None = None,
+        signals: Sequence[str] | None = None, message: str | None = None,
     ) -> str:
-        """Why a trajectory is invalid, with the offending value ("" for `Invalid.NONE`)."""
+        """Why a trajectory is invalid, with the offending value ("" for `Invalid.NONE`);
+        ``message`` is what the source said of a `Invalid.BAD_INPUT` trajectory."""
         code = Invalid(code)
         if code == Invalid.NONE:
             return ""
+        if code == Invalid.BAD_INPUT:
+            return f"bad input: {message}" if message else code.label
         if code in (Invalid.NAN, Invalid.INF):
             return f"{code.label} at step {step}, channel {_channel_name(channel, signals)}"
         if code == Invalid.TOO_SHORT:
@@ -150,6 +157,7 @@ class ChunkResult:
         lengths: ``(k,)`` int64 samples; channels: ``(k,)`` int64 channel counts.
         requirements: what the trajectories needed (to word the reasons).
         dtype: the dtype the robustness was computed in (its values are exact in it).
+        messages: row ``k`` -> what the source said of a `Invalid.BAD_INPUT` row.
     """
 
     indices: np.ndarray
@@ -164,6 +172,7 @@ class ChunkResult:
     channels: np.ndarray
     requirements: Requirements
     dtype: np.dtype = _FLOAT64
+    messages: Mapping[int, str] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.indices.shape[0])
@@ -174,14 +183,17 @@ class ChunkResult:
             Invalid(int(self.invalid[k])), length=int(self.lengths[k]),
             channels=int(self.channels[k]), step=int(self.invalid_step[k]),
             channel=int(self.invalid_channel[k]), signals=signals,
+            message=self.messages.get(k),
         )
 
     @classmethod
     def rejected(
         cls, indices: np.ndarray, reason: Invalid, *, lengths: np.ndarray, channels: np.ndarray,
         requirements: Requirements, dtype: np.dtype = _FLOAT64,
+        messages: Sequence[str] | None = None,
     ) -> ChunkResult:
-        """Trajectories invalid for ``reason`` before any evaluation."""
+        """Trajectories invalid for ``reason`` before any evaluation (``messages``: one per
+        trajectory, for `Invalid.BAD_INPUT`)."""
         k = len(indices)
         return cls(
             indices=np.asarray(indices, dtype=np.int64),
@@ -196,6 +208,7 @@ class ChunkResult:
             channels=np.asarray(channels, dtype=np.int64),
             requirements=requirements,
             dtype=np.dtype(dtype),
+            messages={} if messages is None else dict(enumerate(messages)),
         )
 
 
@@ -252,6 +265,11 @@ class VerificationResult:
         devices: number of devices the batch was sharded across.
         dtype: the dtype the robustness was computed in (float32 or float64; `robustness`
             holds its values as float64).
+        messages: index -> what the source said of a `Invalid.BAD_INPUT` trajectory (a time
+            column out of step, a missing column, an unreadable file).
+        files: per-trajectory file (tables read from several files), or None.
+        notes: what the run inferred or met on the way (the time step, a worker lost and
+            its tasks recomputed), one sentence each.
     """
 
     formula: Formula
@@ -270,6 +288,9 @@ class VerificationResult:
     signals: tuple[str, ...] | None = None
     devices: int = 1
     dtype: np.dtype = _FLOAT64
+    messages: Mapping[int, str] = field(default_factory=dict)
+    files: tuple[str, ...] | None = None
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name in (
@@ -321,8 +342,9 @@ class VerificationResult:
         return tuple(predicate_label(p, self.signals) for p in self.predicates)
 
     def label(self, i: int) -> str:
-        """The trajectory's id in its file, or its index."""
-        return self.ids[i] if self.ids is not None else str(i)
+        """The trajectory's id in its file (``file:id`` for several files), or its index."""
+        own = self.ids[i] if self.ids is not None else str(i)
+        return own if self.files is None else f"{self.files[i]}:{own}"
 
     def critical_label(self, i: int) -> str:
         """Text of trajectory ``i``'s critical predicate ("" when there is none)."""
@@ -339,6 +361,7 @@ class VerificationResult:
             Invalid(int(self.invalid[i])), length=int(self.lengths[i]),
             channels=int(self.channels[i]), step=int(self.invalid_step[i]),
             channel=int(self.invalid_channel[i]), signals=self.signals,
+            message=self.messages.get(i),
         )
 
     # -- summary ----------------------------------------------------------------------------

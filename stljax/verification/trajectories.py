@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import mmap
 import threading
+from collections.abc import Mapping
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
@@ -97,6 +99,9 @@ class TrajectorySource:
         channels: ``(N,)`` int64 channels per trajectory (0 for a problem trajectory).
         ids: per-trajectory labels (CSV ids, NPZ member names), or None (labels are indices).
         problems: index -> message for trajectories that are not a numeric ``(T, n)`` array.
+        faults: index -> message for trajectories whose input is bad otherwise (a table's
+            time column out of step, a missing column); they are reported
+            `stljax.verification.results.Invalid.BAD_INPUT` with the message. Default none.
         dtype: float dtype of the blocks `read` returns.
     """
 
@@ -104,6 +109,7 @@ class TrajectorySource:
     channels: np.ndarray
     ids: tuple[str, ...] | None = None
     problems: dict[int, str]
+    faults: Mapping[int, str] = MappingProxyType({})
     dtype: np.dtype
 
     def __len__(self) -> int:

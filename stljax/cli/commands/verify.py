@@ -3,6 +3,8 @@
     stljax verify SPEC TRAJECTORIES [--dt 0.1] [--signals x,y,vx,vy] [--regions regions.toml]
                   [--out results.csv|results.json|results.jsonl] [--worst 10] [--chunk N]
                   [--dtype float32|float64] [--id-column NAME] [--time-column NAME]
+    stljax verify SPEC FLEET.parquet|DIR|"GLOB" [--cluster local[:N]|tcp://HOST:PORT]
+                  [--workers N] [--out results.parquet] ...
     stljax verify --example [--out ...]
 
 SPEC is the specification text or a file holding it. TRAJECTORIES is a ``.npy`` ``(N, T, n)``
@@ -13,6 +15,11 @@ step is inferred from the time column and said on stderr). A summary and the wor
 trajectories go to stdout, a progress bar to stderr when it is a terminal, and ``--out``
 receives one row per trajectory as chunks finish. Values are computed in the file's dtype
 (float64 stays float64; CSV is float64) unless ``--dtype`` says otherwise.
+
+Parquet (a file, a directory of them or a quoted glob; long or wide tables, columns found by
+name as for CSV) is read in tasks of whole trajectories (`stljax.fleet`), here one after the
+other or, with ``--cluster``/``--workers``, on a Dask cluster; rows are written as tasks
+finish, naming the file (several files) and the first row of each trajectory.
 
 Exit codes: 0 every trajectory satisfies the specification, 1 some is violated, on the boundary
 or invalid, 2 bad usage or unreadable input (one line on stderr naming the file, row or column).
@@ -36,7 +43,7 @@ from stljax.cli.arguments import positive_float
 from stljax.cli.arguments import spec_text
 
 NAME = "verify"
-HELP = "verify trajectories (.npy, .npz, .csv) against an STL specification"
+HELP = "verify trajectories (.npy, .npz, .csv, Parquet) against an STL specification"
 
 _PROG = "stljax verify"
 
@@ -45,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", nargs="?", metavar="SPEC",
                         help="specification text, or a file holding it")
     parser.add_argument("trajectories", nargs="?", metavar="TRAJECTORIES",
-                        help="trajectory file: .npy (N, T, n), .npz or .csv")
+                        help="trajectory file: .npy (N, T, n), .npz, .csv or .parquet; or a "
+                             "directory or quoted glob of Parquet files")
     parser.add_argument("--dt", type=positive_float, default=None, metavar="SECONDS",
                         help="sampling period: interval bounds of SPEC are then in seconds")
     parser.add_argument("--signals", type=names, default=None, metavar="NAMES",
@@ -54,7 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--regions", type=Path, default=None, metavar="TOML",
                         help="regions file: [regions.NAME] tables with lower/upper or xs/ys")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
-                        help="write one row per trajectory to FILE (.csv, .json or .jsonl)")
+                        help="write one row per trajectory to FILE (.csv, .json, .jsonl or "
+                             ".parquet)")
     parser.add_argument("--worst", type=count(0), default=10, metavar="K",
                         help="list the K trajectories of lowest robustness (default 10)")
     from stljax.verification.pipeline import DEFAULT_CHUNK_BYTES
@@ -67,9 +76,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="compute in this dtype (default: the file's; float32 is faster "
                              "on float64 data, less precise)")
     parser.add_argument("--id-column", default=None, metavar="NAME",
-                        help="CSV: the trajectory id column (default: 'id' or 'trajectory')")
+                        help="CSV, Parquet: the trajectory id column (default: 'id' or "
+                             "'trajectory')")
     parser.add_argument("--time-column", default=None, metavar="NAME",
-                        help="CSV: the time column, seconds (default: 'time' or 't')")
+                        help="CSV, Parquet: the time column, seconds (default: 'time' or 't')")
+    parser.add_argument("--cluster", default=None, metavar="WHERE",
+                        help="run on Dask: local (one worker process per core), local:N, or "
+                             "a scheduler address tcp://HOST:PORT (needs stlkit[fleet])")
+    parser.add_argument("--task-mib", type=positive_float, default=None, metavar="MIB",
+                        help="Parquet or --cluster: input MiB per task (default 32: a few "
+                             "tenths of a second of work, scheduler overhead under 5%%)")
+    parser.add_argument("--workers", type=count(1), default=None, metavar="N",
+                        help="run on a local Dask cluster of N worker processes (= --cluster "
+                             "local:N)")
     parser.add_argument("--no-diagnostics", action="store_true",
                         help="skip the critical time and predicate (faster)")
     parser.add_argument("--example", action="store_true",
@@ -96,6 +115,11 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
     from stljax.verification.trajectories import TrajectoryFileError
 
     _check_out(args)
+    cluster = _cluster(args)
+    if not args.example and args.trajectories is not None and _is_table(args.trajectories):
+        from stljax.cli.fleet_run import run_tables
+
+        return run_tables(args, cluster, stdout=stdout, stderr=stderr)
     try:
         job = _example_job(args) if args.example else _file_job(args, stderr)
     except (TrajectoryFileError, RegionsFileError) as exc:
@@ -112,6 +136,11 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
     from stljax.verification.report import format_summary
     from stljax.verification.trajectory_files import as_source
 
+    if cluster is not None:
+        from stljax.cli.fleet_run import run_arrays
+
+        return run_arrays(args, cluster, formula, trajectories, signals, ids, n_channels,
+                          stdout=stdout, stderr=stderr)
     trajectories = as_source(trajectories)
     _check_shapes(args, formula, trajectories, signals, n_channels)
 
@@ -153,6 +182,42 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
     if writer is not None:
         print(f"\nresults written to {args.out}", file=stdout)
     return 0 if summary.all_satisfied else 1
+
+
+def _is_table(name: str) -> bool:
+    """Parquet, a directory or a glob (`stljax.fleet.tables.is_table`, without importing it)."""
+    import glob
+
+    path = Path(name)
+    return path.suffix.lower() in (".parquet", ".pq") or is_dir(path) or glob.has_magic(name)
+
+
+def is_dir(path: Path) -> bool:
+    try:
+        return path.is_dir()
+    except OSError:
+        return False
+
+
+def _cluster(args: argparse.Namespace) -> tuple[str, int | str] | None:
+    """``--cluster``/``--workers`` as `stljax.fleet.cluster.parse_cluster` reads them."""
+    if args.cluster is None and args.workers is None:
+        return None
+    from stljax.fleet.cluster import ClusterError
+    from stljax.fleet.cluster import parse_cluster
+
+    if args.cluster is not None and args.workers is not None:
+        kind, value = parse_cluster(args.cluster)
+        if kind != "local":
+            raise UsageError("--workers starts a local cluster; it does not go with "
+                             f"--cluster {args.cluster}")
+        raise UsageError(f"give --cluster local:{args.workers} or --workers {args.workers}, "
+                         "not both")
+    try:
+        return parse_cluster(args.cluster) if args.cluster is not None else (
+            "local", args.workers)
+    except ClusterError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _check_out(args: argparse.Namespace) -> None:
