@@ -7,6 +7,7 @@ from stljax.errors import RegionError
 from stljax.errors import SignalError
 from stljax.errors import TrajectoryFileError
 from stljax.fleet.run import verify
+from stljax.fleet.tables import TableLayout
 from stljax.kernels.robustness import ENGINES
 from stljax.kernels.robustness import UNTIL_CONVENTIONS
 from stljax.kernels.robustness import robustness
@@ -81,6 +82,7 @@ __all__ = [
     "Since",
     "Status",
     "Summary",
+    "TableLayout",
     "TrajectoryFileError",
     "Trigger",
     "TrueF",

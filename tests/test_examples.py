@@ -34,7 +34,7 @@ def test_examples_folder_lists_every_script():
     scripts = {p.name for p in (ROOT / "examples").glob("*.py")}
     readme = (ROOT / "examples" / "README.md").read_text(encoding="utf-8")
     assert scripts == {"verify_fleet_csv.py", "plan_custom_scenario.py", "smooth_loss_jax.py",
-                       "monitor_stream.py"}
+                       "monitor_stream.py", "verify_fleet_parquet.py"}
     for script in scripts:
         assert script in readme
         assert f"python examples/{script} [--out DIR]" in (ROOT / "examples" / script).read_text(
@@ -54,6 +54,16 @@ def test_verify_fleet_csv(tmp_path):
     with open(tmp_path / "results.csv", newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 12 and sum(r["status"] == "violated" for r in rows) == 6
+
+
+@pytest.mark.slow
+def test_verify_fleet_parquet(tmp_path):
+    stdout = _run("verify_fleet_parquet.py", tmp_path)
+    assert _written(tmp_path) == {"logs/day1.parquet", "logs/day2.parquet", "logs/day3.parquet",
+                                  "regions.toml", "verdicts.parquet"}
+    assert "12 trajectories: 6 satisfied, 6 violated, 0 invalid" in stdout
+    assert "day2.parquet:car-05" in stdout  # the worst list names file and id
+    assert "API and cluster agree on all 12 trajectories, bit for bit" in stdout
 
 
 @pytest.mark.slow

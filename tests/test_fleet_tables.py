@@ -90,7 +90,9 @@ def test_one_file_per_drive_without_an_id_column(tmp_path):
     for k, array in enumerate(arrays):
         table = _long([array], ["-"]).drop(["id"])
         pq.write_table(table, tmp_path / f"drive{k}.parquet")
-    result = stljax.verify(SPEC, tmp_path)
+        if k == 2:  # a file of several row groups is still one trajectory, read whole
+            pq.write_table(table, tmp_path / f"drive{k}.parquet", row_group_size=3)
+    result = stljax.verify(SPEC, tmp_path, task_bytes=100)
     _same(result, verify_arrays(SPEC, arrays))
     assert result.ids == ("drive0.parquet", "drive1.parquet", "drive2.parquet")
 
@@ -188,12 +190,21 @@ def test_any_layout_gives_the_arrays_numbers(tmp_path_factory, data):
         n > 1) else []
     bounds = [0, *cuts, n]
     directory = tmp_path_factory.mktemp("fleet")
+    task_bytes = data.draw(st.sampled_from([500, 4000, 10**8]))
+    interleave = task_bytes == 10**8 and data.draw(st.booleans())  # files read whole
     for k, (lo, hi) in enumerate(zip(bounds, bounds[1:], strict=False)):
         table = _long(arrays[lo:hi], ids[lo:hi], dtype=dtype)
+        if interleave:  # rows of the drives mixed, each drive's in order
+            slots = np.concatenate([np.cumsum(rng.random(len(a))) for a in arrays[lo:hi]])
+            table = table.take(np.argsort(slots, kind="stable"))
         pq.write_table(table, directory / f"part{k}.parquet",
                        row_group_size=data.draw(st.integers(1, 60)))
-    task_bytes = data.draw(st.sampled_from([500, 4000, 10**8]))
     result = stljax.verify(SPEC, directory, task_bytes=task_bytes, layout=TableLayout(dt=0.1))
+    if interleave:  # trajectories come in the order of their first row, file by file
+        first = [list(dict.fromkeys(pq.read_table(directory / f"part{k}.parquet")
+                                    .column("id").to_pylist())) for k in range(len(bounds) - 1)]
+        order = [ids.index(name) for names in first for name in names]
+        arrays, ids = [arrays[k] for k in order], [ids[k] for k in order]
     _same(result, verify_arrays(SPEC, arrays))
     assert result.ids == tuple(ids)
 
@@ -235,6 +246,17 @@ def test_a_trajectory_out_of_step_is_invalid_with_its_row():
     _same(stljax.verify(SPEC, table.take([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 30, 31, 32, 33, 34,
                                           35, 36, 37, 38, 39])),
           verify_arrays(SPEC, [arrays[0], arrays[3]]))
+
+
+def test_a_null_id_is_bad_input(tmp_path):
+    table = pa.table({"id": pa.array(["a"] * 6 + [None] * 6 + ["b"] * 6),
+                      "time": np.tile(np.arange(6.0), 3), "x": np.ones(18), "y": np.ones(18)})
+    pq.write_table(table, tmp_path / "nulls.parquet")
+    for source in (table, tmp_path / "nulls.parquet"):
+        result = stljax.verify(SPEC, source)
+        assert result.ids == ("a", "", "b")
+        assert result.status.tolist() == [Status.SATISFIED, Status.INVALID, Status.SATISFIED]
+        assert result.reason(1) == "bad input: empty trajectory id (row 6)"
 
 
 def test_a_missing_value_is_a_nan_sample():

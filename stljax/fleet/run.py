@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import time
 import uuid
+import warnings
 from collections.abc import Callable
 from collections.abc import Sequence
 
@@ -83,7 +84,8 @@ def verify(
         client: a `dask.distributed.Client`; None runs the tasks here.
         task_bytes: input bytes per task.
         on_task: called as each task's result arrives (`FleetProgress`).
-        jax_cache: JAX's persistent compilation cache directory for the workers.
+        jax_cache: JAX's persistent compilation cache directory for the workers (default:
+            this process's, when it has one: ``stljax`` commands set it).
 
     Returns:
         One `stljax.verification.results.VerificationResult`, in input order (tables: files
@@ -108,7 +110,8 @@ def verify(
         raise TypeError(f"formula must be a Formula, got {type(formula).__name__}")
     if isinstance(task_bytes, bool) or not isinstance(task_bytes, int) or task_bytes < 1:
         raise ValueError(f"task_bytes must be a positive integer, got {task_bytes!r}")
-    options = dict(t=t, chunk=chunk, until=until, diagnostics=diagnostics, jax_cache=jax_cache)
+    options = dict(t=t, chunk=chunk, until=until, diagnostics=diagnostics,
+                   jax_cache=_cache(jax_cache) if client is not None else None)
     if is_table(trajectories):
         if layout is None:
             layout = TableLayout(signals=None if signals is None else tuple(signals))
@@ -138,6 +141,16 @@ def verify(
         results, lost = _run_on(client, formula, tasks, run, on_task)
         notes.extend(lost)
     return gather(formula, results, options=run, notes=notes, **extra)
+
+
+def _cache(directory: str | None) -> tuple[str, float] | None:
+    """The workers' JAX cache: ``directory``, else this process's (None: none set)."""
+    import jax
+
+    directory = directory or jax.config.jax_compilation_cache_dir
+    if not directory:
+        return None
+    return str(directory), float(jax.config.jax_persistent_cache_min_compile_time_secs)
 
 
 def _check_options(formula: Formula, options: RunOptions) -> None:
@@ -273,8 +286,12 @@ def _run_on(client, formula, tasks: list[Task], options: RunOptions, on_task):
     run = uuid.uuid4().hex[:12]
     started = time.time()
     keys = {f"stljax-verify-{run}-{task.key}": task.key for task in tasks}
-    futures = [client.submit(run_task, formula, task, options, key=key, pure=False)
-               for key, task in zip(keys, tasks, strict=True)]
+    with warnings.catch_warnings():
+        # An in-memory array goes in its tasks, not scattered: scattered data die with
+        # their worker, a task's arguments do not (Dask warns of large graphs otherwise).
+        warnings.filterwarnings("ignore", message=".*[Ll]arge object.*")
+        futures = [client.submit(run_task, formula, task, options, key=key, pure=False)
+                   for key, task in zip(keys, tasks, strict=True)]
     results: dict[int, TaskResult] = {}
     try:
         for future in as_completed(futures):

@@ -212,6 +212,8 @@ def open_tables(
         pieces.append(Piece("table", None, None, int(table.nbytes), table))
         schemas, first, where = [table.schema], table.schema, "the table"
     columns = _columns(first, layout, where)
+    if columns.id is None and not columns.wide:  # a file is one trajectory: read it whole
+        pieces = _whole_files(pieces)
     signals = columns.signals
     dtype = _channel_dtype(schemas, signals)
     notes = []
@@ -285,6 +287,20 @@ def _as_arrow(source):
     if isinstance(source, pa.Table):
         return source
     return pa.Table.from_pandas(source, preserve_index=False)  # a DataFrame (is_table)
+
+
+def _whole_files(pieces: list[Piece]) -> list[Piece]:
+    """One piece per file (the pieces of a split file merged)."""
+    merged: dict[object, Piece] = {}
+    for piece in pieces:
+        key = piece.path if piece.path is not None else id(piece)
+        if key in merged:
+            before = merged[key]
+            piece = Piece(before.label, before.path, None, before.nbytes + piece.nbytes)
+        elif piece.row_groups is not None:
+            piece = Piece(piece.label, piece.path, None, piece.nbytes)
+        merged[key] = piece
+    return list(merged.values())
 
 
 def _file_pieces(label: str, path: str, metadata, piece_bytes: int) -> list[Piece]:
@@ -423,7 +439,8 @@ def _channel_dtype(schemas, signals: Sequence[str]) -> np.dtype:
 def infer_dt(piece: Piece, layout: TableLayout, wide: bool) -> tuple[float | None, str]:
     """The mean time step of the first trajectory with two samples (rounded to 12 digits),
     and where it was read; None when no trajectory of the piece has two samples."""
-    table = _read_table(piece, [c for c in (layout.id_column, layout.time_column) if c])
+    table = _read_table(piece, [c for c in (layout.id_column, layout.time_column) if c],
+                        ids=None if wide else layout.id_column)
     if wide:
         times = table.column(layout.time_column).combine_chunks()
         for i in range(len(times)):
@@ -511,7 +528,7 @@ def _failed(piece: Piece, layout: TableLayout, message: str, dtype) -> _Read:
     ids = [piece.label]
     if layout.id_column is not None:
         try:
-            table = _read_table(piece, [layout.id_column])
+            table = _read_table(piece, [layout.id_column], ids=layout.id_column)
             codes, names = _id_codes(table, layout.id_column)
             starts, order = _runs(codes)
             ids = list(dict.fromkeys(names[c] for c in codes[starts])) or ids
@@ -523,13 +540,15 @@ def _failed(piece: Piece, layout: TableLayout, message: str, dtype) -> _Read:
                  dict.fromkeys(range(len(ids)), message), [-1] * len(ids))
 
 
-def _read_table(piece: Piece, names: list[str]):
-    """The piece's rows, ``names`` columns only (a split file: its row groups, without the
-    rows of a trajectory begun before them, with the rest of its last trajectory)."""
-    return _read_rows(piece, names)[0]
+def _read_table(piece: Piece, names: list[str], *, ids: str | None = None):
+    """The piece's rows, ``names`` columns only. ``ids``: the id column of a long table,
+    ``names[0]``; a piece of a split file then owns the trajectories whose first row it holds
+    (its row groups, without the rows of a trajectory begun before them, with the rest of its
+    last one). A string id column is read dictionary-encoded (no hashing of the ids)."""
+    return _read_rows(piece, names, ids=ids)[0]
 
 
-def _read_rows(piece: Piece, names: list[str]):
+def _read_rows(piece: Piece, names: list[str], *, ids: str | None = None):
     """`_read_table`, and the row of its first row in the file."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -542,7 +561,7 @@ def _read_rows(piece: Piece, names: list[str]):
         return table.select(names), piece.first_row
     if not Path(piece.path).exists():
         raise OSError(2, "no such file", piece.path)
-    handle = pq.ParquetFile(piece.path)
+    handle = pq.ParquetFile(piece.path, read_dictionary=[ids] if ids is not None else None)
     present = handle.schema_arrow.names
     missing = [c for c in names if c not in present]
     if missing:
@@ -554,6 +573,8 @@ def _read_rows(piece: Piece, names: list[str]):
     table = handle.read_row_groups(range(first, stop), columns=names)
     metadata = handle.metadata
     offset = sum(metadata.row_group(g).num_rows for g in range(first))
+    if ids is None:  # one row per trajectory (wide): any row group boundary is a cut
+        return table, offset
     return _own_rows(handle, table, first, stop, names, pa, offset)
 
 
@@ -593,7 +614,7 @@ def _leading(column, value) -> int:
 
 def _read_piece(piece: Piece, layout: TableLayout, *, wide: bool, dtype) -> _Read:
     names = [c for c in (layout.id_column, layout.time_column) if c] + list(layout.signals)
-    table, offset = _read_rows(piece, names)
+    table, offset = _read_rows(piece, names, ids=None if wide else layout.id_column)
     schema = _columns(table.schema, layout, piece.path or "table")  # the same columns, checked
     if schema.wide != wide:
         raise TrajectoryFileError(piece.path or "table",
@@ -612,10 +633,18 @@ def _id_codes(table, id_column: str | None) -> tuple[np.ndarray, list[str] | Non
 
     if id_column is None:
         return np.zeros(table.num_rows, dtype=np.int64), None
-    column = table.column(id_column).combine_chunks()
-    if pa.types.is_dictionary(column.type):
-        column = column.cast(column.type.value_type)
-    encoded = pc.dictionary_encode(column)  # codes in order of first appearance
+    column = table.column(id_column)
+    if pa.types.is_dictionary(column.type):  # read dictionary-encoded: its codes as they are
+        column = table.select([id_column]).unify_dictionaries().column(0)
+        dictionary = column.chunk(0).dictionary if column.num_chunks else pa.array([], pa.string())
+        codes = np.concatenate([c.indices.to_numpy(zero_copy_only=False) for c in column.chunks]
+                               ) if column.num_chunks else np.zeros(0)
+        if column.null_count:
+            valid = np.concatenate([c.is_valid().to_numpy(zero_copy_only=False)
+                                    for c in column.chunks])
+            codes = np.where(valid, np.nan_to_num(codes), -1)
+        return codes.astype(np.int64), [str(v) for v in dictionary.to_pylist()]
+    encoded = pc.dictionary_encode(column.combine_chunks())  # codes: order of first appearance
     codes = encoded.indices.to_numpy(zero_copy_only=False)
     codes = np.where(np.isnan(codes), -1, codes).astype(np.int64) if codes.dtype.kind == "f" else (
         codes.astype(np.int64))
@@ -630,7 +659,10 @@ def _runs(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
     if np.unique(codes[starts]).size == starts.size:
         return starts, None
-    order = np.argsort(codes, kind="stable")  # codes count in order of first appearance
+    _, first, inverse = np.unique(codes, return_index=True, return_inverse=True)
+    rank = np.empty(first.size, dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(first.size)  # trajectories by their first row
+    order = np.argsort(rank[inverse.reshape(-1)], kind="stable")
     sorted_codes = codes[order]
     return np.flatnonzero(np.r_[True, sorted_codes[1:] != sorted_codes[:-1]]), order
 
@@ -691,7 +723,7 @@ def _time_faults(times, rows, starts, ends, dt) -> dict[int, str]:
     """Trajectory -> why its times are bad (not finite, not increasing, out of step)."""
     faults: dict[int, str] = {}
     bad_time = np.flatnonzero(~np.isfinite(times))
-    run_of_row = np.searchsorted(starts, np.arange(times.size), side="right") - 1
+    run_of_row = np.repeat(np.arange(starts.size), np.diff(np.append(starts, times.size)))
     for r in bad_time[np.unique(run_of_row[bad_time], return_index=True)[1]].tolist():
         faults[int(run_of_row[r])] = f"time must be finite, got {times[r]!r} (row {rows[r]})"
     if times.size < 2:

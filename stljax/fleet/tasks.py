@@ -46,8 +46,8 @@ class RunOptions:
     Attributes:
         t, chunk, n_channels, signals, until, diagnostics: as for ``verify``.
         dtype: the computation dtype, fixed for the whole run (never the task's own).
-        jax_cache: JAX's persistent compilation cache directory for worker processes (None:
-            leave theirs alone).
+        jax_cache: JAX's persistent compilation cache for worker processes, as
+            ``(directory, min_compile_seconds)`` (None: leave theirs alone).
     """
 
     t: int = 0
@@ -57,7 +57,7 @@ class RunOptions:
     until: str = "inclusive"
     dtype: str = "float64"
     diagnostics: bool = True
-    jax_cache: str | None = None
+    jax_cache: tuple[str, float] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,17 +120,19 @@ _CONFIGURED = threading.Lock()
 _CACHE_SET: list[str] = []
 
 
-def _use_cache(path: str | None) -> None:
-    """Point this process's JAX persistent cache at ``path`` (once per process)."""
-    if path is None:
+def _use_cache(cache: tuple[str, float] | None) -> None:
+    """Point this process's JAX persistent cache at ``cache`` (once per process), so that a
+    worker compiles each kernel once per machine, not once per process start."""
+    if cache is None:
         return
     with _CONFIGURED:
-        if _CACHE_SET == [path]:
+        if _CACHE_SET == [cache]:
             return
         import jax
 
-        jax.config.update("jax_compilation_cache_dir", path)
-        _CACHE_SET[:] = [path]
+        jax.config.update("jax_compilation_cache_dir", cache[0])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", cache[1])
+        _CACHE_SET[:] = [cache]
 
 
 def run_task(formula: Formula, task: Task, options: RunOptions) -> TaskResult:

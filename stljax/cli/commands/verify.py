@@ -57,8 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dt", type=positive_float, default=None, metavar="SECONDS",
                         help="sampling period: interval bounds of SPEC are then in seconds")
     parser.add_argument("--signals", type=names, default=None, metavar="NAMES",
-                        help="comma-separated channel names, e.g. x,y,vx,vy (CSV: the columns "
-                             "to use; default: all CSV channel columns)")
+                        help="comma-separated channel names, e.g. x,y,vx,vy (CSV, Parquet: "
+                             "the columns to use; default: every other (numeric) column)")
     parser.add_argument("--regions", type=Path, default=None, metavar="TOML",
                         help="regions file: [regions.NAME] tables with lower/upper or xs/ys")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
