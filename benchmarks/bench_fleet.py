@@ -20,8 +20,8 @@ Rows of the table (trajectories per second, end to end, fastest of ``ROUNDS``):
 And the scheduler overhead at several task sizes on the 2-worker cluster: one minus the
 workers' busy time (the tasks' own wall time, summed) over ``W x`` the run's wall time.
 
-Sizes: ``STLKIT_BENCH_FULL=1`` 200 files x 500 x 500 (10**5 trajectories, 1.9 GB of
-Parquet); else 8 x 50 x 201, so CI's plain run stays quick::
+Sizes: ``STLKIT_BENCH_FULL=1`` 200 files x 500 x 500 (10**5 trajectories, 1.7 GiB of
+Parquet); else 8 x 50 x 201 and only the 2-worker cluster, so CI's plain run stays quick::
 
     STLKIT_BENCH_FULL=1 .venv/bin/pytest benchmarks/bench_fleet.py -s -p no:cacheprovider
 """
@@ -43,7 +43,7 @@ from stljax.verification.pipeline import verify as verify_arrays
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 FILES, PER_FILE, T = (200, 500, 500) if FULL else (8, 50, 201)
 ROUNDS = 3 if FULL else 1
-TASK_MIB = (1, 8, 32) if FULL else (0.05, 1)
+TASK_MIB = (1, 8, 32) if FULL else (1,)
 FIELDS = ("robustness", "status", "critical_time", "critical_predicate", "invalid")
 
 
@@ -121,7 +121,7 @@ def test_fleet_throughput(fleet):
     rows["stljax.verify(dir)"], here = _best(lambda: stljax.verify(formula, directory))
     _check(here, reference)
     overhead = {}
-    for workers in (1, 2):
+    for workers in (1, 2) if FULL else (2,):  # the quick run: one cluster, for the code path
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                           dashboard_address=":0", silence_logs=50) as cluster, \
                 Client(cluster) as client:

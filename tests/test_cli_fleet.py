@@ -132,6 +132,14 @@ def test_bad_input_is_one_line_and_exit_2(fleet, tmp_path, capsys, make_args, me
         assert err.splitlines()[-1] == errors[0]
 
 
+def test_empty_tables_are_bad_input(tmp_path, capsys):
+    empty = pa.table({"id": pa.array([], pa.string()), "time": pa.array([], pa.float64()),
+                      "x": pa.array([], pa.float64()), "y": pa.array([], pa.float64())})
+    pq.write_table(empty, tmp_path / "empty.parquet")
+    assert main(["verify", SPEC, str(tmp_path / "empty.parquet"), "--dt", "0.1"]) == 2
+    assert "the tables hold no trajectories" in capsys.readouterr().err
+
+
 def test_csv_is_refused_on_a_cluster_with_a_reason(tmp_path, capsys):
     (tmp_path / "a.csv").write_text("id,time,x,y\na,0,1,1\na,0.1,1,1\n")
     assert main(["verify", SPEC, str(tmp_path / "a.csv"), "--workers", "1"]) == 2

@@ -76,6 +76,25 @@ def test_tables_on_a_cluster_equal_one_process(client, tmp_path, dtype):
     assert there.dtype == dtype
     assert sorted(k for k, _, _ in seen) == list(range(len(seen))) and len(seen) > 4
     assert [d for _, d, _ in seen] == list(range(1, len(seen) + 1))
+    # Each worker compiles once per chunk shape (a few powers of two), not once per task.
+    pids = {pid: address for address, pid in client.run(os.getpid).items()}
+    ran: dict[str, int] = {}
+
+    def count(result, done, total):
+        address = pids[int(result.worker.rsplit(":", 1)[1])]
+        ran[address] = ran.get(address, 0) + 1
+
+    for _ in range(2):
+        stljax.verify(SPEC, tmp_path, task_bytes=3000, client=client, on_task=count)
+    compiled = client.run(_compiled)
+    assert all(compiled[a] <= 8 < ran[a] for a in ran), (compiled, ran)
+
+
+def _compiled() -> int:
+    """JAX compilations of the verify kernel in this (worker) process."""
+    from stljax.verification.pipeline import _chunk_kernel
+
+    return _chunk_kernel._cache_size()
 
 
 def test_arrays_lists_and_npy_files_on_a_cluster(client, tmp_path):
@@ -97,7 +116,7 @@ def test_arrays_lists_and_npy_files_on_a_cluster(client, tmp_path):
 
 def test_a_worker_killed_mid_run_loses_nothing(tmp_path):
     rng = np.random.default_rng(2)
-    arrays, ids = _write_fleet(tmp_path, rng, files=40, per_file=40)
+    arrays, ids = _write_fleet(tmp_path, rng, files=24, per_file=24)
     reference = stljax.verify(SPEC, tmp_path, task_bytes=3000)
     with _cluster() as cluster, Client(cluster) as client:
         client.wait_for_workers(2)

@@ -5,6 +5,12 @@ runs the same on a Dask cluster)."""
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -356,3 +362,68 @@ def test_dataframe_with_pandas_types():
     assert result.ids == ("a", "b")
     _same(result, verify_arrays(SPEC, [frame[["x", "y"]].to_numpy()[:6],
                                        frame[["x", "y"]].to_numpy()[6:]]))
+
+
+_MEMORY_PROBE = textwrap.dedent(
+    """
+    import json, sys
+    import stljax
+    from stljax.language.parser import parse
+
+    def peak_kib():  # VmHWM: this process's peak resident set (not inherited, unlike ru_maxrss)
+        with open("/proc/self/status") as status:
+            return next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+
+    path, small = sys.argv[1], sys.argv[2]
+    spec = parse("G(x >= -9) & F[5,9](y > 0)", signals=["x", "y", "vx", "vy"])
+    stljax.verify(spec, small, task_bytes=4 * 2**20)  # imports, compilation: the baseline
+    before = peak_kib()
+    result = stljax.verify(spec, path, task_bytes=4 * 2**20)
+    print(json.dumps({"before_kib": before, "after_kib": peak_kib(), "n": len(result)}))
+    """
+)
+
+
+@pytest.mark.slow
+def test_memory_is_bounded_by_the_task_not_the_file(tmp_path):
+    """A 98 MB (uncompressed) Parquet file read in tasks of 4 MiB of row groups."""
+    n, length = 4096, 500
+    path, small = tmp_path / "large.parquet", tmp_path / "small.parquet"
+    rng = np.random.default_rng(0)
+    with pq.ParquetWriter(path, pa.schema([("id", pa.string()), ("time", pa.float64())] + [
+            (c, pa.float64()) for c in ("x", "y", "vx", "vy")])) as writer:
+        for lo in range(0, n, 128):  # one row group of 128 trajectories (3 MiB) at a time
+            values = rng.normal(size=(128 * length, 4))
+            writer.write_table(pa.table({
+                "id": np.repeat([f"t{k}" for k in range(lo, lo + 128)], length),
+                "time": np.tile(np.arange(length) * 0.1, 128),
+                **{c: values[:, j] for j, c in enumerate(("x", "y", "vx", "vy"))}}))
+    pq.write_table(pq.read_table(path).slice(0, 256 * length), small, row_group_size=128 * length)
+    size_kib = n * length * 6 * 8 / 1024
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", _MEMORY_PROBE, str(path), str(small)],
+                         capture_output=True, text=True, check=True, env=env, timeout=300)
+    probe = json.loads(out.stdout.strip().splitlines()[-1])
+    assert probe["n"] == n
+    growth = probe["after_kib"] - probe["before_kib"]
+    assert growth < 0.2 * size_kib, (growth, size_kib)  # the whole file would be 1.0
+
+
+def test_wide_rows_with_empty_null_and_ragged_lists():
+    rng = np.random.default_rng(14)
+    arrays = [rng.normal(size=(n, 2)) for n in (9, 0, 12, 9)]
+    table = pa.table({
+        "id": ["a", "b", "c", "d"],
+        "x": pa.array([list(a[:, 0]) for a in arrays[:3]] + [None]),
+        "y": [list(a[:, 1]) for a in arrays],
+    })
+    result = stljax.verify(SPEC, table)
+    assert result.status[[0, 2]].tolist() == verify_arrays(SPEC, [arrays[0], arrays[2]]
+                                                           ).status.tolist()
+    assert result.invalid[1] == Invalid.TOO_SHORT
+    assert "no samples: column 'x' is null (row 3)" in result.reason(3)
+    timed = pa.table({"id": ["a", "b"], "time": [[0.0, 0.1, 0.3], [0.0, 0.1, 0.2]],
+                      "x": [[1.0] * 3, [1.0] * 3], "y": [[1.0] * 3, [1.0] * 3]})
+    out = stljax.verify(parse("x > 0", signals=SIGNALS), timed, layout=TableLayout(dt=0.1))
+    assert out.status.tolist() == [Status.INVALID, Status.SATISFIED]
+    assert "time step 0.2 s at row 0 differs from dt = 0.1 s" in out.reason(0)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import glob
-import time
 from pathlib import Path
 from typing import TextIO
 
@@ -14,6 +13,7 @@ from stljax.cli.arguments import UsageError
 from stljax.cli.arguments import is_file
 from stljax.cli.arguments import looks_like_path
 from stljax.cli.arguments import spec_text
+from stljax.cli.progress_bar import ProgressBar
 
 _PROG = "stljax verify"
 
@@ -117,7 +117,7 @@ def _run(args, cluster, formula, source, *, signals, dt, tables, stdout, stderr,
             raise UsageError(f"{args.out}: cannot write the results: {message}") from None
     requirements = Requirements.of(formula, n_channels=n_channels if tables is None
                                    else len(tables.signals))
-    bar = _TaskBar(stderr) if stderr.isatty() else None
+    bar = ProgressBar(stderr, _PROG) if stderr.isatty() else None
     done = [0]
 
     def on_task(result, finished: int, total: int) -> None:
@@ -129,7 +129,7 @@ def _run(args, cluster, formula, source, *, signals, dt, tables, stdout, stderr,
             else:
                 writer.write(part, ids=result.ids, files=result.files, rows=result.first_rows)
         if bar is not None:
-            bar.update(done[0], finished, total)
+            bar.tasks(done[0], finished, total)
 
     try:
         with _client(cluster, stderr) as client:
@@ -158,6 +158,10 @@ def _run(args, cluster, formula, source, *, signals, dt, tables, stdout, stderr,
     finally:
         if bar is not None:
             bar.close()
+    if len(result) == 0:
+        if writer is not None:
+            writer.close()
+        raise UsageError(f"{args.trajectories}: the tables hold no trajectories")
     for note in result.notes:
         if tables is None or note not in tables.notes:
             print(f"{_PROG}: {note}", file=stderr)
@@ -188,34 +192,3 @@ def _client(cluster, stderr: TextIO):
     print(f"{_PROG}: starting {where}" if kind == "local" else f"{_PROG}: connecting to {where}",
           file=stderr)
     return connect(kind, value)
-
-
-class _TaskBar:
-    """One progress line: tasks done of all, trajectories so far and their rate."""
-
-    def __init__(self, stream: TextIO, width: int = 30) -> None:
-        self.stream, self.width = stream, width
-        self.start = time.perf_counter()
-        self.last = 0.0
-        self.drawn = False
-
-    def update(self, trajectories: int, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if done < total and now - self.last < 0.1:
-            return
-        self.last = now
-        fraction = done / total if total else 1.0
-        filled = int(round(fraction * self.width))
-        rate = trajectories / max(now - self.start, 1e-9)
-        self.stream.write(
-            f"\r{_PROG} [{'#' * filled}{'.' * (self.width - filled)}] {done}/{total} tasks, "
-            f"{trajectories:,} trajectories ({rate:,.0f}/s)"
-        )
-        self.stream.flush()
-        self.drawn = True
-
-    def close(self) -> None:
-        if self.drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-            self.drawn = False

@@ -730,9 +730,11 @@ def _time_faults(times, rows, starts, ends, dt) -> dict[int, str]:
         return faults
     steps = np.diff(times)
     within = np.ones(steps.size, dtype=bool)
-    within[starts[1:] - 1] = False  # the step from one trajectory to the next
+    later = starts[1:]
+    within[later[later > 0] - 1] = False  # the step from one trajectory to the next
     backwards = within & ~(steps > 0) & np.isfinite(steps)
-    magnitude = np.maximum.reduceat(np.abs(np.nan_to_num(times)), starts)
+    magnitude = np.maximum.reduceat(np.abs(np.nan_to_num(times)),
+                                    np.minimum(starts, times.size - 1))
     off = np.zeros(steps.size, dtype=bool)
     if dt is not None:
         tolerance = 1e-6 * dt + 1e-9 * magnitude[run_of_row[1:]]
@@ -775,22 +777,45 @@ def _read_wide(piece: Piece, table, layout: TableLayout, dtype, offset: int) -> 
         for k in np.flatnonzero((counts != first) & (counts >= 0) & (first >= 0)).tolist():
             faults.setdefault(k, f"column {name!r} has {counts[k]} samples but "
                                  f"{layout.signals[0]!r} has {first[k]} (row {k + offset})")
+    width = len(layout.signals)
+    if not all((np.maximum(c, 0) == np.maximum(first, 0)).all() for c in lengths.values()):
+        return _read_wide_rows(piece, values, layout, dtype, offset, ids, faults, first)
+    counts = np.maximum(first, 0)
+    data = aligned_empty((int(counts.sum()), width), dtype)
+    for j, name in enumerate(layout.signals):  # the lists' values, all rows at once
+        data[:, j] = values[name].flatten().to_numpy(zero_copy_only=False)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    if layout.time_column:
+        times = _seconds(values[layout.time_column].flatten())
+        rows = np.repeat(np.arange(n, dtype=np.int64) + offset, counts)
+        for k, text in _time_faults(times, rows, starts, starts + counts, layout.dt).items():
+            faults.setdefault(k, text)
+    first_rows = (np.arange(n) + offset).tolist()
+    if n and (counts == counts[0]).all():
+        return _Read(piece.label, ids, [], data.reshape(n, int(counts[0]), width), faults,
+                     first_rows)
+    arrays = [data[s:s + c] for s, c in zip(starts.tolist(), counts.tolist(), strict=True)]
+    return _Read(piece.label, ids, arrays, None, faults, first_rows)
+
+
+def _read_wide_rows(piece, values, layout, dtype, offset, ids, faults, first) -> _Read:
+    """`_read_wide` row by row, where channels disagree on some row's sample count."""
     arrays = []
-    for k in range(n):
+    for k in range(len(ids)):
         length = int(max(first[k], 0)) if k not in faults else 0
         array = aligned_empty((length, len(layout.signals)), dtype)
         for j, name in enumerate(layout.signals):
             if length:
                 array[:, j] = values[name][k].values.to_numpy(zero_copy_only=False)
         arrays.append(array)
-        if layout.time_column and length >= 1 and k not in faults:
+        if layout.time_column and length >= 1:
             t = _seconds(values[layout.time_column][k].values)
             rows = np.full(t.size, k + offset, dtype=np.int64)
             found = _time_faults(t, rows, np.zeros(1, dtype=np.int64), np.array([t.size]),
                                  layout.dt)
             if found:
                 faults[k] = found[0]
-    return _Read(piece.label, ids, arrays, None, faults, [k + offset for k in range(n)])
+    return _Read(piece.label, ids, arrays, None, faults, [k + offset for k in range(len(ids))])
 
 
 def _combine(reads: list[_Read], width: int, dtype) -> PieceTrajectories:

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 from typing import TextIO
 
@@ -41,6 +40,7 @@ from stljax.cli.arguments import looks_like_path
 from stljax.cli.arguments import names
 from stljax.cli.arguments import positive_float
 from stljax.cli.arguments import spec_text
+from stljax.cli.progress_bar import ProgressBar
 
 NAME = "verify"
 HELP = "verify trajectories (.npy, .npz, .csv, Parquet) against an STL specification"
@@ -151,7 +151,7 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
         except (OSError, ValueError) as exc:
             message = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
             raise UsageError(f"{args.out}: cannot write the results: {message}") from None
-    bar = _ProgressBar(stderr) if stderr.isatty() else None
+    bar = ProgressBar(stderr, _PROG) if stderr.isatty() else None
     try:
         result = verify(
             formula, trajectories, chunk=args.chunk, n_channels=n_channels, signals=signals,
@@ -329,39 +329,3 @@ def _file_job(args: argparse.Namespace, stderr: TextIO):
         raise
     n_channels = None if signals is None else len(signals)
     return formula, opened.source, signals, opened.source.ids, n_channels
-
-
-# ---------------------------------------------------------------------------------------------
-# Progress
-
-
-class _ProgressBar:
-    """A one-line progress bar on a terminal stream, redrawn at most ten times a second."""
-
-    def __init__(self, stream: TextIO, width: int = 30) -> None:
-        self.stream = stream
-        self.width = width
-        self.start = time.perf_counter()
-        self.last = 0.0
-        self.drawn = False
-
-    def update(self, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if done < total and now - self.last < 0.1:
-            return
-        self.last = now
-        fraction = done / total if total else 1.0
-        filled = int(round(fraction * self.width))
-        rate = done / max(now - self.start, 1e-9)
-        self.stream.write(
-            f"\r{_PROG} [{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}% "
-            f"{done}/{total} trajectories ({rate:,.0f}/s)"
-        )
-        self.stream.flush()
-        self.drawn = True
-
-    def close(self) -> None:
-        if self.drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-            self.drawn = False
