@@ -62,6 +62,24 @@ def test_a_directory_of_parquet_files(fleet, tmp_path, capsys):
     assert good["critical_time"] == pytest.approx(good["critical_step"] * 0.1)
 
 
+def test_only_the_columns_the_spec_names_are_read(tmp_path, capsys):
+    table = pa.table({"id": ["a"] * 8, "time": np.arange(8) * 0.1,
+                      "x": np.ones(8, np.float32), "y": np.ones(8, np.float32),
+                      "speed": np.full(8, np.nan)})  # not in the spec: not a channel
+    pq.write_table(table, tmp_path / "one.parquet")
+    out_path = tmp_path / "verdicts.csv"
+    assert main(["verify", SPEC, str(tmp_path / "one.parquet"), "--out", str(out_path)]) == 0
+    assert "satisfied,1.0," in out_path.read_text()  # float32 columns: computed in float32
+    assert main(["verify", SPEC, str(tmp_path / "one.parquet"), "--signals", "x,y,speed"]) == 1
+    assert "NaN sample at step 0, channel 2 (speed)" in capsys.readouterr().out
+
+
+def test_the_missing_extra_is_named(fleet, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    assert main(["verify", SPEC, str(fleet)]) == 2
+    assert "pip install 'stlkit[fleet]'" in capsys.readouterr().err
+
+
 def test_a_local_cluster_gives_the_same_rows(fleet, tmp_path, capsys):
     here, there = tmp_path / "here.csv", tmp_path / "there.csv"
     assert main(["verify", SPEC, str(fleet / "*.parquet"), "--out", str(here)]) == 1

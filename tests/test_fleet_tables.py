@@ -121,8 +121,25 @@ def test_columns_are_matched_by_name_not_position():
         "speed", pa.array(np.ones(table.num_rows)))
     reference = verify_arrays(SPEC, arrays)
     _same(stljax.verify(SPEC, shuffled, signals=SIGNALS), reference)
-    with pytest.raises(TrajectoryFileError, match="column 'z'"):
+    with pytest.raises(ValueError, match="parsed with signals x, y but the columns named are x, z"):
         stljax.verify(SPEC, shuffled, signals=("x", "z"))
+    with pytest.raises(TrajectoryFileError, match="column 'z'"):
+        stljax.verify(parse("s[0] > 0"), shuffled, signals=("x", "z"))
+
+
+def test_the_formulas_own_signal_names_pick_the_columns():
+    rng = np.random.default_rng(15)
+    arrays, ids = _fleet(rng)
+    table = _long(arrays, ids).select(["id", "time", "y", "x"])
+    noisy = table.append_column("speed", pa.array(np.full(table.num_rows, np.nan)))
+    result = stljax.verify(SPEC, noisy)  # SPEC was parsed with signals x, y: read by name
+    _same(result, verify_arrays(SPEC, arrays))
+    with pytest.raises(ValueError, match="parsed with signals x, y but the columns named"):
+        stljax.verify(SPEC, noisy, signals=("y", "x"))
+    unnamed = parse("G[0,3](s[0] >= -1) & F[1,4](s[1] > 0)")  # channels by index
+    by_order = stljax.verify(unnamed, table.select(["id", "time", "x", "y"]))
+    _same(by_order, verify_arrays(unnamed, arrays))
+    assert any("in the table's column order" in note for note in by_order.notes)
 
 
 def test_interleaved_rows_within_a_table():

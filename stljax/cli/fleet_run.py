@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import glob
+from dataclasses import replace
 from pathlib import Path
 from typing import TextIO
 
@@ -24,6 +25,7 @@ def run_tables(args: argparse.Namespace, cluster, *, stdout: TextIO, stderr: Tex
     from stljax.errors import ParseError
     from stljax.errors import RegionError
     from stljax.errors import TrajectoryFileError
+    from stljax.language.formula import predicates
     from stljax.language.parser import parse
     from stljax.language.regions_file import RegionsFileError
     from stljax.language.regions_file import read_regions
@@ -62,6 +64,15 @@ def run_tables(args: argparse.Namespace, cluster, *, stdout: TextIO, stderr: Tex
         raise UsageError(f"cannot parse the specification: {exc}") from None
     except (FormulaError, RegionError, ValueError) as exc:
         raise UsageError(f"bad specification or options: {exc}") from None
+    if args.signals is None:  # read only the columns the specification names
+        used = sorted({c for p in predicates(formula) for c in p.channels})
+        if len(used) < len(tables.signals):
+            names = tuple(tables.signals[c] for c in used)
+            try:
+                tables = open_tables(args.trajectories, replace(tables.layout, signals=names))
+            except TrajectoryFileError as exc:
+                raise UsageError(str(exc)) from None
+            formula = parse(text, signals=names, regions=regions, dt=tables.dt)
     return _run(args, cluster, formula, tables, signals=tables.signals, dt=tables.dt,
                 tables=tables, stdout=stdout, stderr=stderr)
 

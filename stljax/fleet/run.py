@@ -17,6 +17,7 @@ import uuid
 import warnings
 from collections.abc import Callable
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from stljax.fleet.tasks import TaskResult
 from stljax.fleet.tasks import gather
 from stljax.fleet.tasks import run_task
 from stljax.language.formula import Formula
+from stljax.language.formula import spec_context
 from stljax.verification.pipeline import verify as verify_source
 from stljax.verification.results import VerificationResult
 from stljax.verification.trajectories import TrajectorySource
@@ -115,6 +117,7 @@ def verify(
     if is_table(trajectories):
         if layout is None:
             layout = TableLayout(signals=None if signals is None else tuple(signals))
+        layout = _named_channels(formula, layout)
         tables = open_tables(trajectories, layout, piece_bytes=task_bytes)
         if n_channels is not None and n_channels != len(tables.signals):
             raise ValueError(f"n_channels={n_channels} but the table has "
@@ -127,6 +130,9 @@ def verify(
                           if p.row_groups is not None or p.path is None and len(tasks) > 1)
         extra = dict(split_files=split, several_files=tables.several_files)
         notes = list(tables.notes)
+        if layout.signals is None and len(tables.signals) > 1:
+            notes.append(f"the formula names no signals: channels {', '.join(tables.signals)} "
+                         "in the table's column order (give signals= to choose)")
     else:
         tasks, data_dtype = array_tasks(trajectories, task_bytes)
         run = RunOptions(n_channels=n_channels,
@@ -141,6 +147,25 @@ def verify(
         results, lost = _run_on(client, formula, tasks, run, on_task)
         notes.extend(lost)
     return gather(formula, results, options=run, notes=notes, **extra)
+
+
+def _named_channels(formula: Formula, layout: TableLayout) -> TableLayout:
+    """The channel columns are the formula's own signal names (by name, never by position)
+    when it was parsed with them.
+
+    Raises:
+        ValueError: ``signals`` or ``layout.signals`` name other columns than the formula's.
+    """
+    context = spec_context(formula)
+    declared = None if context is None or context.signals is None else tuple(context.signals)
+    if declared is None or not all(declared):
+        return layout
+    if layout.signals is None:
+        return replace(layout, signals=declared)
+    if tuple(layout.signals) != declared:
+        raise ValueError(f"the formula was parsed with signals {', '.join(declared)} but the "
+                         f"columns named are {', '.join(layout.signals)}")
+    return layout
 
 
 def _cache(directory: str | None) -> tuple[str, float] | None:

@@ -5,7 +5,8 @@ DataFrames, in long or wide form, read in pieces of bounded size.
   a table is one trajectory, named after its file), a time column in seconds (`TIME_COLUMNS`,
   or ``time_column``; a timestamp or duration column is converted to seconds; without one
   samples are steps) and one column per channel, matched **by name** (``signals``; default:
-  every other numeric column, in schema order). A trajectory's rows may be interleaved with
+  every other numeric column, in schema order; `stljax.fleet.run.verify` passes the names the
+  formula was parsed with). A trajectory's rows may be interleaved with
   other trajectories' rows within a piece; they keep the order of their first row.
 * **Wide form**: one row per trajectory; the channels (and the time, if any) are list columns.
 
