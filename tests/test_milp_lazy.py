@@ -35,6 +35,8 @@ from planners.scenarios.scenario import load_scenario
 from stljax.language.formula import Always
 from stljax.language.formula import And
 from stljax.language.formula import Eventually
+from stljax.language.formula import Implies
+from stljax.language.formula import Not
 from stljax.language.formula import Or
 from stljax.language.formula import Predicate
 from stljax.language.formula import TrueF
@@ -287,6 +289,39 @@ def test_random_always_conjuncts_keep_the_optimum(body, other, start, width, x0)
         return
     assert lazy.exact_rho == pytest.approx(full.exact_rho, abs=1e-6)
     assert abs(lazy.solver_rho - lazy.exact_rho) <= 1e-6
+
+
+@pytest.mark.parametrize("other, start", [
+    (Always(Implies(Predicate((0,), (-1.0,), 0.0), Not(Always(Predicate((0,), (-0.5,), 0.0),
+                                                                0, 0))), 1, 1), 2),
+    (Always(Implies(Predicate((0,), (-1.0,), -0.5), Not(Always(Predicate((0,), (0.25,), 0.0),
+                                                                 0, None))), 1, 1), 1),
+])
+def test_value_cuts_of_a_lazy_instance_are_taken_at_its_time(other, start):
+    """Found by the random test above: the value cut of a choice inside a lazy instance (here
+    ``G[1,1](... | F ...)``, required at step 1) was computed at step 0, where x0 = -1 caps
+    the choice's robustness: the lazy plan was the full one's but its solver rho was -0.5
+    (or its optimum 0.25 where the full one's is 0.5)."""
+    spec = And((Always(Predicate((0,), (1.0,), 0.0), start, start + 3), other))
+    sc = free_scenario(spec, horizon(spec) + 1, [-1.0, -1.0, -1.0], "max-rho")
+    full = plan_milp(sc.with_options(mip_rel_gap=1e-8), MilpOptions(lazy=None))
+    lazy = plan_milp(sc.with_options(mip_rel_gap=1e-8), MilpOptions(lazy=ALWAYS_ALL))
+    assert lazy.exact_rho == pytest.approx(full.exact_rho, abs=1e-6)
+    assert abs(lazy.solver_rho - lazy.exact_rho) <= 1e-6
+    assert abs(full.solver_rho - full.exact_rho) <= 1e-6
+
+
+def test_value_cuts_of_a_choice_required_at_several_times():
+    """``G[0,3] F s0 >= 0`` made lazy requires ``F s0 >= 0`` at four times: one choice with
+    four instances. Its value cuts forced the other instances' options off, an infeasible LP,
+    and the lazy model was reported infeasible where the full one has rho 0."""
+    spec = And((Always(Eventually(Predicate((0,), (1.0,), 0.0), 0, None), 0, 3),
+                Predicate((0,), (1.0,), 0.0)))
+    sc = free_scenario(spec, horizon(spec) + 1, [0.0, -1.0, -1.0], "max-rho")
+    full = plan_milp(sc.with_options(mip_rel_gap=1e-8), MilpOptions(lazy=None))
+    lazy = plan_milp(sc.with_options(mip_rel_gap=1e-8), MilpOptions(lazy=ALWAYS_ALL))
+    assert lazy.exact_rho == pytest.approx(full.exact_rho, abs=1e-6) == 0.0
+    assert lazy.info["lazy"]["active_instances"] == [4]
 
 
 def test_plan_summary_shows_the_lazy_rounds():

@@ -746,8 +746,10 @@ def _choice_cuts(b: Builder, choices, sub: dict, abs_cols: np.ndarray, rho_col: 
         return done
     max_rho = sub["objective"] == "max-rho"
     for choice in choices:
+        # At the times the choice is required: [0] for the specification's own, others for
+        # a requirement (a lazy instance of G[a,b] psi requires psi at its own time).
         model = build_milp(formula_nnf=choice.node, choice_cuts=False, input_weight=0.0,
-                           **sub)
+                           **dict(sub, eval_times=choice.times))
         own = model.info.extra.get("root_choice")
         if own is None or own.size != choice.cols.size:  # pragma: no cover - same encoder
             continue
@@ -756,10 +758,14 @@ def _choice_cuts(b: Builder, choices, sub: dict, abs_cols: np.ndarray, rho_col: 
         h.changeColsIntegrality(ints.size, ints, np.zeros(ints.size, dtype=np.uint8))
         h.setOptionValue("time_limit", np.inf)
         values = np.full(own.size, np.nan)
-        lo0 = np.zeros(own.size)
-        up0 = np.zeros(own.size)
         idx = own.astype(np.int32)
         for j in range(own.size):
+            # Option j of its instance forced, the instance's other options off, the other
+            # instances' binaries relaxed (a choice required at several times has one
+            # instance per time: forcing their options off would make the LP infeasible).
+            same = choice.instance == choice.instance[j]
+            lo0 = np.zeros(own.size)
+            up0 = np.where(same, 0.0, 1.0)
             up0[j] = lo0[j] = 1.0
             h.changeColsBounds(idx.size, idx, lo0, up0)
             h.run()
@@ -768,7 +774,6 @@ def _choice_cuts(b: Builder, choices, sub: dict, abs_cols: np.ndarray, rho_col: 
                 values[j] = h.getInfo().objective_function_value
             elif status in (_MS.kInfeasible, _MS.kUnboundedOrInfeasible):
                 values[j] = np.inf
-            up0[j] = lo0[j] = 0.0
         done["lp_solves"] += own.size
         impossible = np.isposinf(values)
         if impossible.any():

@@ -88,11 +88,15 @@ class Choice:
         node: the formula node.
         cols: ``(c,)`` its binaries; exactly one per instance is 1.
         instance: ``(c,)`` the evaluation-time instance each binary belongs to.
+        times: ``(k,)`` the signal indices at which the node is required, one per instance
+            (``[0]`` for the specification, others for a requirement such as a lazy
+            instance): the value cuts are computed at these times.
     """
 
     node: Formula
     cols: np.ndarray
     instance: np.ndarray
+    times: np.ndarray
 
 
 class SpecEncoder:
@@ -303,13 +307,13 @@ class SpecEncoder:
             else:
                 options.append((op, times, everyone))
         temporal = any(isinstance(op, Eventually) for op in node.operands)
-        self._choice(node, options, acts, kind="or", top=top and temporal)
+        self._choice(node, options, acts, kind="or", top=top and temporal, node_times=times)
 
     def _eventually(self, node: Eventually, times: np.ndarray, acts: Acts, top: bool) -> None:
         first, last = self._window(node, times)
         w = Windows.build(first, last)
         self._choice(node, self._child_options(node.child, w), acts, kind="eventually",
-                     top=top)
+                     top=top, node_times=times)
 
     @staticmethod
     def _child_options(child: Formula, w: Windows):
@@ -317,13 +321,16 @@ class SpecEncoder:
         ops = child.operands if isinstance(child, Or) else (child,)
         return [(op, w.times, w.instance) for op in ops]
 
-    def _choice(self, node: Formula, options, acts: Acts, *, kind: str, top: bool) -> None:
+    def _choice(self, node: Formula, options, acts: Acts, *, kind: str, top: bool,
+                node_times: np.ndarray) -> None:
         """Exactly one option holds when active: one binary per option, ``sum z = act``.
 
         Args:
             options: ``(formula, times, instance)`` triples; each flat element is one option
                 (``formula`` at ``times[j]``) of instance ``instance[j]``.
             top: record the choice for root-level cuts (`SpecEncoder.choices`).
+            node_times: ``(k,)`` the times at which ``node`` is required (instance ``i`` at
+                ``node_times[i]``).
         """
         k = acts.size
         keep = [np.ones(o[1].shape[0], bool) for o in options]
@@ -373,7 +380,8 @@ class SpecEncoder:
         rows_of = np.flatnonzero(multi)
         self._choice_rows(counts[rows_of], cols_flat[order], acts.take(rows_of))
         if top:
-            self.choices.append(Choice(node=node, cols=cols_flat, instance=owners_flat))
+            self.choices.append(Choice(node=node, cols=cols_flat, instance=owners_flat,
+                                       times=np.asarray(node_times, np.int64)))
 
     def _interval(self, formula: Formula) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds ``(T+1,)`` of the formula's robustness over the bounds."""
