@@ -21,7 +21,7 @@ And the scheduler overhead at several task sizes on the 2-worker cluster: one mi
 workers' busy time (the tasks' own wall time, summed) over ``W x`` the run's wall time.
 
 Sizes: ``STLKIT_BENCH_FULL=1`` 200 files x 500 x 500 (10**5 trajectories, 1.7 GiB of
-Parquet); else 8 x 50 x 201 and only the 2-worker cluster, so CI's plain run stays quick::
+Parquet); else 8 x 50 x 201 and no cluster, so CI's plain run stays quick::
 
     STLKIT_BENCH_FULL=1 .venv/bin/pytest benchmarks/bench_fleet.py -s -p no:cacheprovider
 """
@@ -43,7 +43,7 @@ from stljax.verification.pipeline import verify as verify_arrays
 FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 FILES, PER_FILE, T = (200, 500, 500) if FULL else (8, 50, 201)
 ROUNDS = 3 if FULL else 1
-TASK_MIB = (1, 8, 32) if FULL else (1,)
+TASK_MIB = (1, 8, 32)
 FIELDS = ("robustness", "status", "critical_time", "critical_predicate", "invalid")
 
 
@@ -121,7 +121,8 @@ def test_fleet_throughput(fleet):
     rows["stljax.verify(dir)"], here = _best(lambda: stljax.verify(formula, directory))
     _check(here, reference)
     overhead = {}
-    for workers in (1, 2) if FULL else (2,):  # the quick run: one cluster, for the code path
+    # The quick run (CI) starts no cluster: tests/test_fleet_cluster.py covers that path.
+    for workers in (1, 2) if FULL else ():
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                           dashboard_address=":0", silence_logs=50) as cluster, \
                 Client(cluster) as client:
@@ -144,7 +145,7 @@ def test_fleet_throughput(fleet):
     print(f"{'run':<24} {'seconds':>9} {'trajectories/s':>15} {'vs in-memory':>13}")
     for name, seconds in rows.items():
         print(f"{name:<24} {seconds:>9.3f} {n / seconds:>15,.0f} {kernel / seconds:>12.2f}x")
-    print("scheduler overhead on 2 workers (1 - busy / (2 x wall)):")
+    print("scheduler overhead on 2 workers (1 - busy / (2 x wall)):" if overhead else "")
     for size, (tasks, share) in overhead.items():
         print(f"  tasks of {size:g} MiB: {tasks} tasks, overhead {100 * share:.1f}%")
     assert all(seconds > 0 for seconds in rows.values())
