@@ -114,7 +114,6 @@ def _run(args, cluster, formula, source, *, signals, dt, tables, stdout, stderr,
          n_channels=None) -> int:
     from stljax.fleet.run import verify
     from stljax.verification.report import ResultWriter
-    from stljax.verification.report import format_summary
     from stljax.verification.results import Requirements
 
     writer = None
@@ -176,13 +175,9 @@ def _run(args, cluster, formula, source, *, signals, dt, tables, stdout, stderr,
     for note in result.notes:
         if tables is None or note not in tables.notes:
             print(f"{_PROG}: {note}", file=stderr)
-    summary = result.summary(worst=args.worst)
-    if writer is not None:
-        writer.close(summary)
-    print(format_summary(result, summary, dt=dt), file=stdout)
-    if writer is not None:
-        print(f"\nresults written to {args.out}", file=stdout)
-    return 0 if summary.all_satisfied else 1
+    from stljax.cli.commands.verify import report
+
+    return report(result, writer, args, dt=dt, stdout=stdout)
 
 
 class _NoClient:

@@ -133,7 +133,6 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
         raise UsageError(f"{args.trajectories}: the file holds no trajectories")
     from stljax.verification.pipeline import verify
     from stljax.verification.report import ResultWriter  # JAX is imported from here on
-    from stljax.verification.report import format_summary
     from stljax.verification.trajectory_files import as_source
 
     if cluster is not None:
@@ -175,10 +174,19 @@ def _run(args: argparse.Namespace, *, stdout: TextIO, stderr: TextIO) -> int:
     finally:
         if bar is not None:
             bar.close()
+    return report(result, writer, args, dt=args.dt, stdout=stdout)
+
+
+def report(result, writer, args: argparse.Namespace, *, dt: float | None,
+           stdout: TextIO) -> int:
+    """Close ``--out`` with the summary, print the summary and the worst trajectories, and
+    return the exit code (0: every trajectory satisfies the specification, else 1)."""
+    from stljax.verification.report import format_summary
+
     summary = result.summary(worst=args.worst)
     if writer is not None:
         writer.close(summary)
-    print(format_summary(result, summary, dt=args.dt), file=stdout)
+    print(format_summary(result, summary, dt=dt), file=stdout)
     if writer is not None:
         print(f"\nresults written to {args.out}", file=stdout)
     return 0 if summary.all_satisfied else 1
