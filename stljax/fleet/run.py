@@ -126,8 +126,8 @@ def verify(
                          dtype=computation_dtype(dtype, tables.dtype, "the tables").name,
                          **options)
         tasks = table_tasks(tables, task_bytes)
-        split = frozenset(p.label for task in tasks for p in task.pieces
-                          if p.row_groups is not None or p.path is None and len(tasks) > 1)
+        split = frozenset(p.label for task in tasks for p in task.pieces  # cut files/tables
+                          if p.row_groups is not None or (p.path is None and len(tasks) > 1))
         extra = dict(split_files=split, several_files=tables.several_files)
         notes = list(tables.notes)
         if layout.signals is None and len(tables.signals) > 1:
@@ -226,7 +226,8 @@ def _cut_table(piece: Piece, layout: TableLayout, task_bytes: int) -> list[Piece
 
 
 def array_tasks(trajectories: object, task_bytes: int) -> tuple[list[Task], np.dtype]:
-    """Slices of an array, a list or a ``.npy`` file (memory-mapped by each task)."""
+    """Slices of an array or a list (sent with their tasks), or of a ``.npy`` file given by
+    its path (memory-mapped by each task)."""
     from stljax.verification.trajectory_files import open_trajectories
 
     npy = None
@@ -254,10 +255,6 @@ def array_tasks(trajectories: object, task_bytes: int) -> tuple[list[Task], np.d
     if array.ndim != 3:
         raise ValueError(f"a trajectory batch must have shape (N, T, n), got shape {array.shape}")
     per = max(1, array[:1].nbytes)
-    if npy is None and isinstance(array, np.memmap) and array.base is not None:
-        filename = getattr(array, "filename", None)
-        npy = None if filename is None else str(filename)
-        npy = npy if npy is not None and array.offset >= 0 and _whole(array) else None
     bounds = _bounds(np.arange(1, array.shape[0] + 1) * per, task_bytes)
     tasks = []
     for k, (lo, hi) in enumerate(bounds):
@@ -265,14 +262,6 @@ def array_tasks(trajectories: object, task_bytes: int) -> tuple[list[Task], np.d
         tasks.append(Task(key=k, data=data, npy=None if npy is None else (npy, lo, hi),
                           offset=lo, nbytes=(hi - lo) * per))
     return tasks, array.dtype
-
-
-def _whole(array: np.memmap) -> bool:
-    """Whether a memmap is a whole ``.npy`` array as `np.load` opens it (not a slice)."""
-    try:
-        return np.load(array.filename, mmap_mode="r").shape == array.shape
-    except (OSError, ValueError):
-        return False
 
 
 def _bounds(cumulative: np.ndarray, task_bytes: int) -> list[tuple[int, int]]:

@@ -531,8 +531,8 @@ def _failed(piece: Piece, layout: TableLayout, message: str, dtype) -> _Read:
         try:
             table = _read_table(piece, [layout.id_column], ids=layout.id_column)
             codes, names = _id_codes(table, layout.id_column)
-            starts, order = _runs(codes)
-            ids = list(dict.fromkeys(names[c] for c in codes[starts])) or ids
+            _, first = np.unique(codes, return_index=True)  # ids in order of their first row
+            ids = [names[codes[i]] if codes[i] >= 0 else "" for i in np.sort(first)] or ids
         except Exception:  # noqa: BLE001 - the first message says what is wrong
             pass
     n = len(layout.signals)
@@ -835,7 +835,8 @@ def _combine(reads: list[_Read], width: int, dtype) -> PieceTrajectories:
         else:
             shape = (sum(p.shape[0] for p in parts), *(shapes.pop() if shapes else (0, width)))
             stacked = aligned_empty(shape, dtype)
-            np.concatenate(parts, out=stacked) if parts else None
+            if parts:
+                np.concatenate(parts, out=stacked)
         source: TrajectorySource = ArraySource(stacked, ids=ids)
     else:
         arrays = []
