@@ -26,10 +26,10 @@ import highspy  # noqa: E402
 from bench_milp import ISSUE  # noqa: E402
 from bench_milp import scenario as bench_scenario  # noqa: E402
 
-from planners.milp.model import new_highs  # noqa: E402
-from planners.milp.model import plan_status  # noqa: E402
 from planners.milp.options import MilpOptions  # noqa: E402
 from planners.milp.planner import build_model  # noqa: E402
+from planners.milp.solvers.highs import new_highs  # noqa: E402
+from planners.milp.solvers.highs import plan_status  # noqa: E402
 from planners.scenarios.scenario import builtin_scenarios  # noqa: E402
 from planners.scenarios.scenario import load_scenario  # noqa: E402
 
@@ -82,6 +82,24 @@ def solve_gurobi(path: Path, time_limit: float, threads: int | None):
     return status, elapsed, obj
 
 
+def solve_scip(path: Path, time_limit: float, threads: int | None):
+    """SCIP (PySCIPOpt) on the same file, to see whether a SCIP back end would pay."""
+    try:
+        import pyscipopt
+    except ImportError:
+        return "not installed", float("nan"), float("nan")
+    model = pyscipopt.Model()
+    model.hideOutput()
+    model.readProblem(str(path))
+    model.setParam("limits/time", float(time_limit))
+    start = time.perf_counter()
+    model.optimize()
+    elapsed = time.perf_counter() - start
+    status = model.getStatus()
+    obj = model.getObjVal() if model.getNSols() else float("nan")
+    return {"timelimit": "time-limit"}.get(status, status), elapsed, obj
+
+
 def _num(value: float, unit: str = "") -> str:
     return f"{'-':>7s}" if value != value else f"{value:6.3g}{unit}"
 
@@ -91,25 +109,30 @@ def main(argv: list[str]) -> int:
     parser.add_argument("names", nargs="*", help="scenarios (default: every built-in)")
     parser.add_argument("--time-limit", type=float, default=60.0)
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--scip", action="store_true", help="also solve with SCIP (PySCIPOpt)")
+    parser.add_argument("--encodings", default="strong,standard")
     parser.add_argument("--out-dir", default=None, help="keep the MPS files here")
     args = parser.parse_args(argv)
     out_dir = Path(args.out_dir) if args.out_dir else Path(tempfile.mkdtemp(prefix="stl-mps-"))
     out_dir.mkdir(parents=True, exist_ok=True)
     names = args.names or list(builtin_scenarios())
     print(f"{'model':34s} {'cols':>6s} {'rows':>6s} {'bin':>5s} | {'HiGHS':>22s} | "
-          f"{'Gurobi':>30s}")
+          f"{'Gurobi':>30s} | {'SCIP':>24s}")
     for name in names:
         sc = resolve(name)
-        for encoding in ("strong", "standard"):
+        for encoding in args.encodings.split(","):
             model = build_model(sc, MilpOptions(encoding=encoding))
             path = out_dir / f"{name.replace('@', '_T')}-{encoding}.mps"
             model.write_mps(path)
             size = model.size
             hs, ht, ho = solve_highs(path, args.time_limit, args.threads)
             gs, gt, go = solve_gurobi(path, args.time_limit, args.threads)
+            ss, st, so = (solve_scip(path, args.time_limit, args.threads) if args.scip
+                          else ("not run", float("nan"), float("nan")))
             print(f"{name + ' ' + encoding:34s} {size.n_columns:6d} {size.n_rows:6d} "
                   f"{size.n_binary:5d} | {hs:10s} {_num(ht, 's')} {_num(ho)} | "
-                  f"{gs:16s} {_num(gt, 's')} {_num(go)}", flush=True)
+                  f"{gs:16s} {_num(gt, 's')} {_num(go)} | {ss:10s} {_num(st, 's')} {_num(so)}",
+                  flush=True)
     print(f"MPS files in {out_dir}")
     return 0
 

@@ -17,7 +17,12 @@ class ModelError(ValueError):
 
 
 class SolverError(RuntimeError):
-    """HiGHS failed, or stopped (time limit, interrupt) before it found any feasible plan."""
+    """The solver failed, or stopped (time limit, interrupt) before it found any feasible plan."""
+
+
+class SolverUnavailableError(SolverError):
+    """The chosen solver cannot run here: its package or licence is missing, or the model is
+    larger than its licence allows. The message says what to install or choose instead."""
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,11 @@ import pytest
 
 from planners.errors import InfeasibleSpecError
 from planners.errors import SolverError
-from planners.milp.model import plan_status
 from planners.milp.options import MilpOptions
 from planners.milp.planner import build_model
 from planners.milp.planner import plan_from_solution
 from planners.milp.planner import plan_milp
+from planners.milp.solvers.highs import plan_status
 from planners.models.dynamics import LinearSystem
 from planners.plan import Plan
 from planners.plan import PlanStatus

@@ -1,4 +1,4 @@
-"""A reusable HiGHS model of an STL planning problem: build once, change bounds, solve again.
+"""A reusable solver model of an STL planning problem: build once, change bounds, solve again.
 
 `build_milp` assembles, with NumPy/SciPy-style COO arrays, the whole mixed-integer program
 
@@ -12,24 +12,22 @@
     objective  min sum |u|              (``"min-input"``, every predicate with margin rho_min)
                max rho - lambda sum |u| (``"max-rho"``)
 
-and passes it to HiGHS in one ``passModel`` call. `MilpModel` keeps the HiGHS object so a
-caller (the receding-horizon MPC) can change column and row bounds -- the fixed states, a
-window's binaries -- and solve again, warm-started with `MilpModel.solve(warm_start=...)`.
+and passes it to a back end of `planners.milp.solvers` (HiGHS by default, Gurobi) in one
+call. `MilpModel` keeps the solver's model so a caller (the receding-horizon MPC) can change
+column and row bounds -- the fixed states, a window's binaries -- and solve again,
+warm-started with `MilpModel.solve(warm_start=...)`. The value cuts' LPs run on HiGHS
+whatever the back end, so every back end solves the same model.
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from dataclasses import field
 
-import highspy
 import numpy as np
 
-from planners.errors import SolverError
 from planners.milp.diagnosis import check_encodable
 from planners.milp.encoding.base import Builder
 from planners.milp.encoding.base import ModelArrays
@@ -39,99 +37,21 @@ from planners.milp.encoding.bounds import robustness_trace_from
 from planners.milp.encoding.standard import StandardEncoder
 from planners.milp.encoding.strong import EncodingStats
 from planners.milp.encoding.strong import SpecEncoder
+from planners.milp.solvers import SolveLimits
+from planners.milp.solvers import open_solver
+from planners.milp.solvers.base import IncumbentHook
+from planners.milp.solvers.highs import HIGHS_STATUS
 from planners.plan import ModelSize
 from planners.plan import PlanStatus
-from planners.progress import watch_highs
 from stljax.language.formula import Formula
 
 OBJECTIVES = ("min-input", "max-rho")
 ENCODINGS = ("strong", "standard")
 
-# ---------------------------------------------------------------------------------------------
-# HiGHS status -> PlanStatus
-
-_MS = highspy.HighsModelStatus
-_STATUS = {
-    _MS.kOptimal: PlanStatus.OPTIMAL,
-    _MS.kModelEmpty: PlanStatus.OPTIMAL,
-    _MS.kInfeasible: PlanStatus.INFEASIBLE,
-    _MS.kUnboundedOrInfeasible: PlanStatus.INFEASIBLE,
-    _MS.kUnbounded: PlanStatus.UNBOUNDED,
-    _MS.kTimeLimit: PlanStatus.TIME_LIMIT,
-    _MS.kIterationLimit: PlanStatus.ITERATION_LIMIT,
-    _MS.kSolutionLimit: PlanStatus.SOLUTION_LIMIT,
-    _MS.kObjectiveBound: PlanStatus.FEASIBLE,
-    _MS.kObjectiveTarget: PlanStatus.FEASIBLE,
-    _MS.kInterrupt: PlanStatus.INTERRUPTED,
-    _MS.kHighsInterrupt: PlanStatus.INTERRUPTED,
-    _MS.kMemoryLimit: PlanStatus.MEMORY_LIMIT,
-    _MS.kNotset: PlanStatus.ERROR,
-    _MS.kLoadError: PlanStatus.ERROR,
-    _MS.kModelError: PlanStatus.ERROR,
-    _MS.kPresolveError: PlanStatus.ERROR,
-    _MS.kSolveError: PlanStatus.ERROR,
-    _MS.kPostsolveError: PlanStatus.ERROR,
-    _MS.kUnknown: PlanStatus.ERROR,
-}
-
-
 #: LP rounds of `MilpModel.polish_solution` at most, and the relative gain below which it
 #: stops.
 WARM_START_ROUNDS = 8
 WARM_START_GAIN = 1e-9
-
-
-def plan_status(model_status: highspy.HighsModelStatus) -> PlanStatus:
-    """The `PlanStatus` of a HiGHS model status (every member of the enum is mapped)."""
-    return _STATUS.get(model_status, PlanStatus.ERROR)
-
-
-_BANNER_SHOWN = False
-_THREADS = [0]  # the thread count HiGHS's global scheduler was started with (0: HiGHS's choice)
-
-
-def _use_threads(threads: int | None) -> int:
-    """HiGHS's ``threads`` option; restarts its global scheduler when the count changes."""
-    wanted = 0 if threads is None else int(threads)
-    if wanted < 0:
-        raise ValueError(f"threads must be >= 1, got {threads}")
-    if wanted != _THREADS[0]:
-        highspy.Highs.resetGlobalScheduler(True)
-        _THREADS[0] = wanted
-    return wanted
-
-
-@contextlib.contextmanager
-def _silence_stdout(active: bool):
-    """Silence C-level stdout (HiGHS prints a banner when its first object is created)."""
-    if not active:
-        yield
-        return
-    sys.stdout.flush()
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - no real stdout
-        yield
-        return
-    saved = os.dup(fd)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(devnull)
-        os.close(saved)
-
-
-def new_highs(verbose: bool = False) -> highspy.Highs:
-    """A `highspy.Highs` with its console output off unless ``verbose``."""
-    global _BANNER_SHOWN
-    with _silence_stdout(not verbose and not _BANNER_SHOWN):
-        h = highspy.Highs()
-    _BANNER_SHOWN = True
-    h.setOptionValue("output_flag", bool(verbose))
-    return h
 
 
 # ---------------------------------------------------------------------------------------------
@@ -160,19 +80,19 @@ class Layout:
 
 @dataclass(frozen=True)
 class MilpSolution:
-    """One HiGHS solve.
+    """One solve.
 
     Attributes:
-        status: mapped `PlanStatus`; model_status: HiGHS's own name.
+        status: mapped `PlanStatus`; model_status: the solver's own name for it.
         values: ``(n_cols,)`` column values, or None when there is no feasible solution.
         objective: objective value (None without a solution).
-        mip_gap: relative gap reported by HiGHS; dual_bound: its bound on the objective (an
-            LP's optimal objective when the model has no binaries).
-        solve_time: seconds in HiGHS (warm-start completion, MIP, polish LP); node_count:
-            branch-and-bound nodes; polished: the final LP polish ran; warm_start_used: whether a
-            given warm start was feasible and passed to HiGHS (None: none given);
-            warm_start_objective: the objective of the solution passed (after
-            `MilpModel.polish_solution` when asked), or None.
+        mip_gap: relative gap reported by the solver; dual_bound: its bound on the objective
+            (an LP's optimal objective when the model has no binaries).
+        solve_time: seconds in the solver (warm-start completion, MIP, polish LP);
+            node_count: branch-and-bound nodes; polished: the final LP polish ran;
+            warm_start_used: whether a given warm start was feasible and passed to the solver
+            (None: none given); warm_start_objective: the objective of the solution passed
+            (after `MilpModel.polish_solution` when asked), or None; solver: the back end.
     """
 
     status: PlanStatus
@@ -186,6 +106,7 @@ class MilpSolution:
     polished: bool = False
     warm_start_used: bool | None = None
     warm_start_objective: float | None = None
+    solver: str = "highs"
 
 
 @dataclass
@@ -201,45 +122,24 @@ class BuildInfo:
     extra: dict = field(default_factory=dict)
 
 
-def highs_lp(arrays: ModelArrays, cost: np.ndarray, col_lower: np.ndarray,
-             col_upper: np.ndarray) -> highspy.HighsLp:
-    """The continuous part of ``arrays`` as a HiGHS LP (rowwise matrix) with these columns."""
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = arrays.n_cols, arrays.n_rows
-    lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, col_lower, col_upper
-    lp.row_lower_, lp.row_upper_ = arrays.row_lower, arrays.row_upper
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
-    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = arrays.n_cols, arrays.n_rows
-    lp.a_matrix_.start_ = arrays.row_start.astype(np.int32)
-    lp.a_matrix_.index_ = arrays.row_index.astype(np.int32)
-    lp.a_matrix_.value_ = arrays.row_value
-    return lp
-
-
 class MilpModel:
-    """A HiGHS model of an STL planning problem, kept for re-solves.
+    """A solver model of an STL planning problem, kept for re-solves.
 
     Build it with `build_milp`. Between solves, change bounds with `set_fixed_states`,
     `change_col_bounds` or `change_row_bounds`; the encoding's big-M values stay valid as long
     as no state is moved outside the bounds the model was built with (a model built with
     ``reachability=True`` depends on the initial state and refuses `set_fixed_states`).
+    ``solver`` is the back end (`planners.milp.solvers`), which holds the solver's own model.
     """
 
     def __init__(self, arrays: ModelArrays, layout: Layout, info: BuildInfo, *,
-                 verbose: bool = False) -> None:
+                 verbose: bool = False, solver: str = "highs") -> None:
         self.arrays = arrays
         self.layout = layout
         self.info = info
         self.verbose = verbose
         self.integer_cols = np.flatnonzero(arrays.col_integer).astype(np.int32)
-        self.highs = new_highs(verbose)
-        lp = highs_lp(arrays, arrays.col_cost, arrays.col_lower, arrays.col_upper)
-        if self.integer_cols.size:
-            integrality = np.zeros(arrays.n_cols, dtype=np.int32)
-            integrality[self.integer_cols] = 1
-            lp.integrality_ = [highspy.HighsVarType(int(v)) for v in integrality]
-        # A warning (e.g. entries below 1e-9 that HiGHS drops) is not an error.
-        self._check(self.highs.passModel(lp), "passModel", allow_warning=True)
+        self.solver = open_solver(solver, arrays, verbose=verbose)
         self.col_lower = arrays.col_lower.copy()
         self.col_upper = arrays.col_upper.copy()
         n_states = layout.state_cols.size
@@ -264,8 +164,7 @@ class MilpModel:
         if np.any(lower > upper):
             i = int(np.argmax(lower > upper))
             raise ValueError(f"column {cols[i]}: lower bound {lower[i]} > upper {upper[i]}")
-        self._check(self.highs.changeColsBounds(cols.size, cols, lower, upper),
-                    "changeColsBounds")
+        self.solver.set_col_bounds(cols, lower, upper)
         self.col_lower[cols] = lower
         self.col_upper[cols] = upper
 
@@ -274,8 +173,7 @@ class MilpModel:
         rows = np.asarray(rows, np.int32).ravel()
         lower = np.broadcast_to(np.asarray(lower, float), rows.shape).copy()
         upper = np.broadcast_to(np.asarray(upper, float), rows.shape).copy()
-        self._check(self.highs.changeRowsBounds(rows.size, rows, lower, upper),
-                    "changeRowsBounds")
+        self.solver.set_row_bounds(rows, lower, upper)
 
     def set_fixed_states(self, states: np.ndarray) -> None:
         """Change the fixed leading states (``(k, n)``, ``k`` as built; the last is x0)."""
@@ -305,125 +203,101 @@ class MilpModel:
         self, *, time_limit: float | None = None, threads: int | None = None,
         mip_rel_gap: float | None = None, mip_abs_gap: float | None = None,
         warm_start: np.ndarray | None = None, polish: bool = True,
-        improve_warm_start: bool = False, options: dict | None = None,
+        improve_warm_start: bool = False,
+        options: Mapping[str, Mapping[str, object]] | None = None,
+        on_incumbent: IncumbentHook | None = None,
     ) -> MilpSolution:
         """Solve (again) with the current bounds.
 
         Args:
-            time_limit: seconds; HiGHS then returns its best incumbent (status TIME_LIMIT).
-            threads: HiGHS threads (None: HiGHS's default).
-            mip_rel_gap, mip_abs_gap: stopping gaps (None: HiGHS's defaults 1e-4 and 1e-6).
-            warm_start: ``(N_u, m)`` inputs; the states are rolled out from the fixed states and
-                passed to HiGHS as a partial solution, which it completes.
+            time_limit: seconds; the solver then returns its best incumbent (TIME_LIMIT).
+            threads: solver threads (None: the solver's default).
+            mip_rel_gap, mip_abs_gap: stopping gaps (None: the solver's defaults; HiGHS's are
+                1e-4 and 1e-6).
+            warm_start: ``(N_u, m)`` inputs; the states are rolled out from the fixed states,
+                the binaries completed (`complete_warm_start`), and the solution given to
+                the solver as its start.
             polish: after the MIP, fix the binaries to their rounded values and re-solve the LP,
                 so that no row is relaxed by a binary that is only integral to a tolerance.
-            improve_warm_start: start HiGHS from `polish_solution` of the warm start (the best
-                plan with its discrete choices, a few LPs) instead of the warm start itself:
-                worth it for a plan that merely meets the spec (a gradient plan), wasted on one
-                that is nearly optimal already (the MPC's shifted previous plan).
-            options: any further HiGHS options by name.
+            improve_warm_start: start from `polish_solution` of the warm start (the best plan
+                with its discrete choices, a few LPs) instead of the warm start itself: worth
+                it for a plan that merely meets the spec (a gradient plan), wasted on one that
+                is nearly optimal already (the MPC's shifted previous plan).
+            options: the back ends' own options, by back end name (``{"highs": {...},
+                "gurobi": {...}}``); only the running back end's are applied.
+            on_incumbent: called with ``(seconds, objective)`` at each improving incumbent.
         """
-        h = self.highs
-        options = dict(options or {})
-        if "threads" in options:
-            threads = options.pop("threads")
-        opts = {"output_flag": bool(self.verbose), "time_limit": (
-            float(time_limit) if time_limit is not None else np.inf)}
-        opts["threads"] = _use_threads(threads)
-        if mip_rel_gap is not None:
-            opts["mip_rel_gap"] = float(mip_rel_gap)
-        if mip_abs_gap is not None:
-            opts["mip_abs_gap"] = float(mip_abs_gap)
-        opts.update(options)
+        solver = self.solver
+        limits = SolveLimits(
+            time_limit=float(time_limit) if time_limit is not None else np.inf,
+            threads=threads, mip_rel_gap=mip_rel_gap, mip_abs_gap=mip_abs_gap,
+            options=tuple(dict((options or {}).get(solver.name, {})).items()))
         start = time.perf_counter()
         warm_used = start_objective = None
         if warm_start is not None:
-            # the completion solve starts HiGHS's scheduler: with the requested thread count
-            self._check(h.setOptionValue("threads", opts["threads"]), "setOptionValue")
-            h.setOptionValue("output_flag", False)
-            start_objective = self._set_warm_start(np.asarray(warm_start, float), time_limit,
+            start_objective = self._set_warm_start(np.asarray(warm_start, float), limits,
                                                    improve=improve_warm_start)
             warm_used = start_objective is not None
-        for name, value in opts.items():
-            self._check(h.setOptionValue(name, value), f"setOptionValue({name!r})")
-        with watch_highs(h, maximise=self.info.objective == "max-rho"):
-            self._check(h.run(), "run", allow_warning=True)
-        status = h.getModelStatus()
-        info = h.getInfo()
-        has_solution = info.primal_solution_status == highspy.kSolutionStatusFeasible
-        values = np.array(h.getSolution().col_value) if has_solution else None
-        mip = self.integer_cols.size > 0
-        gap = float(info.mip_gap) if mip and has_solution else None
-        objective = float(info.objective_function_value) if has_solution else None
-        if mip:
-            bound = float(info.mip_dual_bound)
-        else:  # an LP solved to optimality is its own bound
-            bound = objective if status == highspy.HighsModelStatus.kOptimal else None
-        nodes = int(info.mip_node_count) if mip else 0
+        outcome = solver.solve(limits, watch=True, maximise=self.info.objective == "max-rho",
+                               on_incumbent=on_incumbent)
+        values, objective = outcome.values, outcome.objective
         polished = False
-        if polish and mip and values is not None:
+        if polish and self.integer_cols.size and values is not None:
             polished_values, polished_obj = self._polish(values)
             if polished_values is not None:
                 values, objective, polished = polished_values, polished_obj, True
         elapsed = time.perf_counter() - start
         return MilpSolution(
-            status=plan_status(status), model_status=h.modelStatusToString(status),
-            values=values, objective=objective, mip_gap=gap, dual_bound=bound,
-            solve_time=elapsed, node_count=nodes, polished=polished, warm_start_used=warm_used,
-            warm_start_objective=start_objective,
-        )
+            status=outcome.status, model_status=outcome.status_text, values=values,
+            objective=objective, mip_gap=outcome.gap, dual_bound=outcome.bound,
+            solve_time=elapsed, node_count=outcome.nodes, polished=polished,
+            warm_start_used=warm_used, warm_start_objective=start_objective,
+            solver=solver.name)
 
     def _polish(self, values: np.ndarray):
         """Fix binaries at their rounded values, solve the LP, restore the model."""
-        h = self.highs
+        solver = self.solver
         cols = self.integer_cols
         z = np.round(values[cols])
         lo, hi = self.col_lower[cols], self.col_upper[cols]
         z = np.clip(z, lo, hi)
-        n = cols.size
-        h.changeColsIntegrality(n, cols, np.zeros(n, dtype=np.uint8))
-        h.changeColsBounds(n, cols, z, z)
+        solver.set_integrality(cols, np.zeros(cols.size, bool))
+        solver.set_col_bounds(cols, z, z)
         try:
-            h.setOptionValue("time_limit", np.inf)
-            h.run()
-            ok = (h.getModelStatus() == _MS.kOptimal
-                  and h.getInfo().primal_solution_status == highspy.kSolutionStatusFeasible)
-            if ok:
-                out = (np.array(h.getSolution().col_value),
-                       float(h.getInfo().objective_function_value))
-            else:
-                out = None, None
+            outcome = solver.solve_quietly(np.inf)
+            ok = outcome.status is PlanStatus.OPTIMAL and outcome.values is not None
+            out = (outcome.values, outcome.objective) if ok else (None, None)
         finally:
-            h.changeColsBounds(n, cols, lo, hi)
-            h.changeColsIntegrality(n, cols, np.ones(n, dtype=np.uint8))
+            solver.set_col_bounds(cols, lo, hi)
+            solver.set_integrality(cols, np.ones(cols.size, bool))
         return out
 
-    def _set_warm_start(self, inputs: np.ndarray, time_limit: float | None, *,
+    def _set_warm_start(self, inputs: np.ndarray, limits: SolveLimits, *,
                         improve: bool) -> float | None:
-        """Give HiGHS the starting solution `complete_warm_start` builds from ``inputs``
+        """Give the solver the starting solution `complete_warm_start` builds from ``inputs``
         (then `polish_solution` with ``improve``); returns its objective.
 
         Returns None when the trajectory does not meet the model's constraints (then nothing
-        is passed to HiGHS).
+        is passed to the solver).
         """
-        full = self.complete_warm_start(inputs, time_limit)
+        time_limit = limits.time_limit if np.isfinite(limits.time_limit) else None
+        full = self.complete_warm_start(inputs, time_limit, limits=limits)
         if full is None:
             return None
         if improve:
             full = self.polish_solution(full, time_limit)
-        idx = np.arange(full.size, dtype=np.int32)
-        self._check(self.highs.setSolution(idx.size, idx, full), "setSolution",
-                    allow_warning=True)
+        self.solver.set_start(full)
         return float(self.arrays.col_cost @ full)
 
-    def complete_warm_start(self, inputs: np.ndarray,
-                            time_limit: float | None = None) -> np.ndarray | None:
+    def complete_warm_start(self, inputs: np.ndarray, time_limit: float | None = None, *,
+                            limits: SolveLimits | None = None) -> np.ndarray | None:
         """All column values of the plan with these ``(N_u, m)`` inputs, or None.
 
         The states are rolled out from the fixed states; the binaries and auxiliaries are
         completed by solving the model with the trajectory fixed (the choices are then
         independent, so presolve settles them at once; the abs-input columns come out as
-        ``|u|``). None when the trajectory does not meet the model's constraints.
+        ``|u|``). None when the trajectory does not meet the model's constraints. ``limits``:
+        the coming solve's, whose thread count the completion uses (None: the last solve's).
         """
         lay = self.layout
         n_u = lay.input_cols.shape[0]
@@ -439,21 +313,27 @@ class MilpModel:
         cols = np.concatenate([lay.state_cols[k:].ravel(), lay.input_cols.ravel()]).astype(
             np.int32)
         vals = np.concatenate([states[k:].ravel(), inputs.ravel()])
-        lo, hi = self.col_lower[cols], self.col_upper[cols]
-        if np.any(vals < lo - 1e-7) or np.any(vals > hi + 1e-7):
+        return self.solve_with_fixed(cols, vals, time_limit=min(time_limit or 10.0, 10.0),
+                                     limits=limits, tol=1e-7)
+
+    def solve_with_fixed(self, cols: np.ndarray, vals: np.ndarray, *, time_limit: float,
+                         limits: SolveLimits | None = None,
+                         tol: float = 0.0) -> np.ndarray | None:
+        """The solver's solution with columns ``cols`` fixed at ``vals`` (then the bounds are
+        restored and the solver's state dropped), or None: a value more than ``tol`` outside
+        its column's bounds, or no feasible completion."""
+        lo, hi = self.col_lower[cols].copy(), self.col_upper[cols].copy()
+        if np.any(vals < lo - tol) or np.any(vals > hi + tol):
             return None
         vals = np.clip(vals, lo, hi)
-        h = self.highs
-        h.changeColsBounds(cols.size, cols, vals, vals)
+        solver = self.solver
+        solver.set_col_bounds(cols, vals, vals)
         try:
-            h.setOptionValue("time_limit", float(min(time_limit or 10.0, 10.0)))
-            h.run()
-            ok = h.getInfo().primal_solution_status == highspy.kSolutionStatusFeasible
-            full = np.array(h.getSolution().col_value) if ok else None
+            outcome = solver.solve_quietly(float(time_limit), limits)
         finally:
-            h.changeColsBounds(cols.size, cols, lo, hi)
-        h.clearSolver()
-        return full
+            solver.set_col_bounds(cols, lo, hi)
+        solver.forget()
+        return outcome.values
 
     def polish_solution(self, values: np.ndarray, time_limit: float | None = None, *,
                         rounds: int = WARM_START_ROUNDS) -> np.ndarray:
@@ -464,9 +344,9 @@ class MilpModel:
         best plan taking the same choices. That plan may meet further options (it ends on a
         face boundary), so it is labelled again (`complete_warm_start`) and re-optimised, up
         to ``rounds`` LPs or until the objective stops improving. A gradient plan that merely
-        meets the spec becomes the optimum of its choices: HiGHS then starts from an
-        incumbent near the optimum instead of searching for one (docs/performance.md). Returns
-        ``values`` itself when no LP improves it.
+        meets the spec becomes the optimum of its choices: the solver then starts from an
+        incumbent near the optimum instead of searching for one (docs/performance.md).
+        Returns ``values`` itself when no LP improves it.
         """
         full = np.asarray(values, float)
         objective = float(self.arrays.col_cost @ full)
@@ -487,16 +367,7 @@ class MilpModel:
 
     def write_mps(self, path: str) -> None:
         """Write the model (with its current bounds) to an MPS file."""
-        self._check(self.highs.writeModel(str(path)), "writeModel", allow_warning=True)
-
-    @staticmethod
-    def _check(status, what: str, allow_warning: bool = False) -> None:
-        if status == highspy.HighsStatus.kOk:
-            return
-        if allow_warning and status == highspy.HighsStatus.kWarning:
-            return
-        raise SolverError(f"HiGHS {what} failed with status {status.name}")
-
+        self.solver.write(str(path))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -515,8 +386,9 @@ def build_milp(
     rho_bounds: tuple[float, float] | None = None,
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
     step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    solver: str = "highs",
 ) -> MilpModel:
-    """Assemble and pass to HiGHS the MILP of an STL planning problem.
+    """Assemble the MILP of an STL planning problem and pass it to a back end.
 
     Args:
         A, B, C, D: discrete dynamics ``x_{t+1} = A x_t + B u_t``; signal ``y_t = C x_t + D u_t``.
@@ -543,7 +415,8 @@ def build_milp(
         step_bounds: ``(lower, upper)``, each ``(N + 1, n)``: state bounds per step that every
             plan of interest obeys (`planners.milp.tighten`), intersected with the box for
             the state columns and the big-M values (the model is then specific to x0).
-        verbose: HiGHS console output.
+        verbose: the solver's console output.
+        solver: the back end (`planners.milp.solvers.SOLVERS`: ``"highs"``, ``"gurobi"``).
 
     Raises:
         ScenarioError: the formula has a past-time operator (`check_encodable`).
@@ -715,7 +588,7 @@ def build_milp(
     info.extra["step_bounds"] = step_bounds is not None
     if encoding == "strong" and encoder is not None and encoder.choices:
         info.extra["root_choice"] = encoder.choices[0].cols
-    model = MilpModel(arrays, layout, info, verbose=verbose)
+    model = MilpModel(arrays, layout, info, verbose=verbose, solver=solver)
     model._box_lower = np.tile(x_lo, N + 1)
     model._box_upper = np.tile(x_hi, N + 1)
     info.build_time = time.perf_counter() - start
@@ -749,11 +622,11 @@ def _choice_cuts(b: Builder, choices, sub: dict, abs_cols: np.ndarray, rho_col: 
         # At the times the choice is required: [0] for the specification's own, others for
         # a requirement (a lazy instance of G[a,b] psi requires psi at its own time).
         model = build_milp(formula_nnf=choice.node, choice_cuts=False, input_weight=0.0,
-                           **dict(sub, eval_times=choice.times))
+                           solver="highs", **dict(sub, eval_times=choice.times))
         own = model.info.extra.get("root_choice")
         if own is None or own.size != choice.cols.size:  # pragma: no cover - same encoder
             continue
-        h = model.highs
+        h = model.solver.highs  # a HiGHS model (solver="highs" below) on every back end
         ints = model.integer_cols
         h.changeColsIntegrality(ints.size, ints, np.zeros(ints.size, dtype=np.uint8))
         h.setOptionValue("time_limit", np.inf)
@@ -770,9 +643,9 @@ def _choice_cuts(b: Builder, choices, sub: dict, abs_cols: np.ndarray, rho_col: 
             h.changeColsBounds(idx.size, idx, lo0, up0)
             h.run()
             status = h.getModelStatus()
-            if status == _MS.kOptimal:
+            if status == HIGHS_STATUS.kOptimal:
                 values[j] = h.getInfo().objective_function_value
-            elif status in (_MS.kInfeasible, _MS.kUnboundedOrInfeasible):
+            elif status in (HIGHS_STATUS.kInfeasible, HIGHS_STATUS.kUnboundedOrInfeasible):
                 values[j] = np.inf
         done["lp_solves"] += own.size
         impossible = np.isposinf(values)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from planners.milp.lazy import LazyOptions
 from planners.milp.model import ENCODINGS
+from planners.milp.solvers import SOLVERS
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,11 @@ class MilpOptions:
             (`planners.milp.waiting`: the same optimum, fewer binaries).
         mip_abs_gap: absolute stopping gap; None: 1e-6 for min-input, 1e-7 for max-rho (so
             that the solver's rho matches the exact one to 1e-6).
-        verbose: HiGHS console output.
+        verbose: the solver's console output.
+        solver: the back end that solves the MIP (`planners.milp.solvers`): ``"highs"``
+            (the default, always installed) or ``"gurobi"`` (``pip install
+            'stlkit[gurobi]'`` and a Gurobi licence; pip's own is size-limited). The model,
+            its value cuts and bound tightening (HiGHS LPs) are the same on every back end.
     """
 
     encoding: str = "strong"
@@ -53,10 +58,14 @@ class MilpOptions:
     waiting: bool = True
     mip_abs_gap: float | None = None
     verbose: bool = False
+    solver: str = "highs"
 
     def __post_init__(self) -> None:
         if self.encoding not in ENCODINGS:
             raise ValueError(f"encoding must be one of {ENCODINGS}, got {self.encoding!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got "
+                             f"{self.solver!r}")
         for name in ("reachability", "polish", "diagnose", "tighten", "waiting", "verbose"):
             value = getattr(self, name)
             if not isinstance(value, bool):

@@ -51,6 +51,7 @@ from planners.milp.model import MilpSolution
 from planners.milp.model import build_milp
 from planners.milp.options import ENCODINGS  # noqa: F401 (re-exported)
 from planners.milp.options import MilpOptions
+from planners.milp.solvers import SOLVER_LABELS
 from planners.milp.tighten import solve_tightened
 from planners.milp.waiting import WaitingReduction
 from planners.milp.waiting import waiting_reduction
@@ -117,6 +118,7 @@ def build_model(
             big_m=opts.big_m, reachability=options.reachability, encoding=options.encoding,
             eval_times=times, truncate=truncate, choice_cuts=options.choice_cuts is not False,
             verbose=options.verbose, requirements=requirements, step_bounds=step_bounds,
+            solver=options.solver,
         )
     except ValueError as exc:
         if isinstance(exc, InfeasibleSpecError):
@@ -186,7 +188,7 @@ def plan_milp(
         mip_rel_gap=opts.mip_rel_gap if opts.mip_rel_gap is not None else rel_default,
         mip_abs_gap=options.mip_abs_gap if options.mip_abs_gap is not None else abs_default,
         warm_start=inputs0, polish=options.polish, improve_warm_start=True,
-        options=MAX_RHO_HIGHS_OPTIONS if opts.objective == "max-rho" else None)
+        options={"highs": MAX_RHO_HIGHS_OPTIONS} if opts.objective == "max-rho" else None)
     if options.choice_cuts is None:
         # from a warm start a max-rho plan is settled at the root: the cuts' LPs only cost
         # time there; cold, and for min-input proofs, they pay (docs/choices.md)
@@ -291,12 +293,13 @@ def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray,
         return build_model(sc, options, step_bounds=step, formula_nnf=spec_nnf)
 
     def solve(model: MilpModel, seconds: float | None, inputs: np.ndarray) -> MilpSolution:
-        # solve_tightened starts from the polished warm start, then from HiGHS's incumbents:
+        # solve_tightened starts from the polished warm start, then from the incumbents:
         # no second polish per round
         phase(f"MILP, tightened ({model.size.n_binary} binaries)")
         return model.solve(time_limit=seconds, **dict(
             solve_kwargs, warm_start=inputs, improve_warm_start=False,
-            options=dict(solve_kwargs["options"] or {}, **TIGHTENED_HIGHS_OPTIONS)))
+            options={"highs": dict((solve_kwargs["options"] or {}).get("highs", {}),
+                                   **TIGHTENED_HIGHS_OPTIONS)}))
 
     result = solve_tightened(build, solve, inputs0, time_limit=opts.time_limit,
                              threads=opts.threads or 2,
@@ -304,7 +307,7 @@ def _plan_tightened(sc: Scenario, spec_nnf: Formula, inputs0: np.ndarray,
     if result is None:
         return None
     solution = result.solution
-    if solution.values is None:  # only if HiGHS failed: the warm start is a plan
+    if solution.values is None:  # only if the solver failed: the warm start is a plan
         _raise_for(solution, sc, options, elapsed=result.solve_time)
     plan = plan_from_solution(result.model, sc, solution, build_time=result.build_time)
     info = dict(plan.info, tighten={"rounds": list(result.rounds)})
@@ -390,7 +393,7 @@ def _plan_from_warm_start(sc: Scenario, spec_nnf: Formula, result, parts,
             "of the always-conjuncts, and the warm start does not meet the specification; "
             "raise the time limit or pass MilpOptions(lazy=None)")
     plan = plan_from_solution(model, sc, solution, build_time=result.build_time + build_time)
-    bound = result.solution.dual_bound  # HiGHS minimises: max-rho's bound is -(rho - ...)
+    bound = result.solution.dual_bound  # the model minimises: max-rho's is -(rho - ...)
     if bound is not None and model.info.objective == "max-rho":
         bound = -bound
     lazy = dict(result.summary(parts), fallback="the warm start in the full model",
@@ -434,6 +437,7 @@ def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolut
         solver_rho = float(opts.rho_min)
         rho_min = float(opts.rho_min)
     info = {
+        "solver": solution.solver,
         "model_status": solution.model_status,
         "encoding": model.info.encoding,
         "big_m": model.info.big_m,
@@ -452,7 +456,7 @@ def plan_from_solution(model: MilpModel, scenario: Scenario, solution: MilpSolut
         "choice_cuts": model.info.extra.get("choice_cuts"),
         "eval_times": times.tolist(),
     }
-    # HiGHS minimises; a max-rho plan reports the maximised rho - lambda sum|u|.
+    # the model minimises; a max-rho plan reports the maximised rho - lambda sum|u|.
     objective = float(solution.objective)
     if model.info.objective == "max-rho":
         objective = -objective
@@ -486,13 +490,14 @@ def _raise_for(solution: MilpSolution, sc: Scenario, options: MilpOptions, *,
     status = solution.status
     time_limit = sc.options.time_limit
     name = sc.name
+    label = SOLVER_LABELS[solution.solver]
     if status is PlanStatus.INFEASIBLE:
         opts = sc.options
         if opts.objective == "min-input" and options.diagnose:
             try:
                 best = plan_milp(sc.with_options(objective="max-rho", input_weight=0.0),
                                  MilpOptions(encoding=options.encoding, diagnose=False,
-                                             verbose=options.verbose))
+                                             verbose=options.verbose, solver=options.solver))
             except InfeasibleSpecError as exc:
                 raise InfeasibleSpecError(
                     f"scenario {name!r}: no trajectory within the dynamics and bounds satisfies "
@@ -510,18 +515,18 @@ def _raise_for(solution: MilpSolution, sc: Scenario, options: MilpOptions, *,
         what = ("the specification cannot be met with rho >= "
                 f"{sc.options.rho_min:g}" if sc.options.objective == "min-input"
                 else "no trajectory within the dynamics and bounds satisfies the specification")
-        raise InfeasibleSpecError(f"scenario {name!r}: {what} (HiGHS: infeasible)", witness)
+        raise InfeasibleSpecError(f"scenario {name!r}: {what} ({label}: infeasible)", witness)
     if status.has_plan:
         seconds = solution.solve_time if elapsed is None else elapsed
         spent = f"{seconds:.1f} s" if rounds == 1 else (
             f"{seconds:.1f} s in {rounds} rounds of lazy row generation")
         raise SolverError(
-            f"scenario {name!r}: HiGHS stopped ({solution.model_status}) after "
+            f"scenario {name!r}: {label} stopped ({solution.model_status}) after "
             f"{spent} without any feasible plan; raise the time limit "
             f"(now {time_limit:g} s) or give a warm start (warm_start='mpc' or 'gradient', "
             "--warm-start on the command line)"
         )
-    raise SolverError(f"scenario {name!r}: HiGHS failed: {solution.model_status} "
+    raise SolverError(f"scenario {name!r}: {label} failed: {solution.model_status} "
                       f"({status.message})")
 
 

@@ -28,8 +28,8 @@ import numpy as np
 
 from planners.milp.model import MilpModel
 from planners.milp.model import MilpSolution
-from planners.milp.model import highs_lp
-from planners.milp.model import new_highs
+from planners.milp.solvers.highs import highs_lp
+from planners.milp.solvers.highs import new_highs
 from planners.plan import PlanStatus
 
 #: Relative and absolute slack added outward to every LP bound (HiGHS solves to tolerances of

@@ -8,7 +8,7 @@ states, inputs, ``|u|`` columns, rho, binaries and the encoding's auxiliaries) i
    slack), every row of the encoding only involves the binaries and auxiliaries, and the
    feasible binaries are exactly those that pick, for every disjunction, eventually, until and
    release instance, an option (disjunct, witness time) that holds on the trajectory with
-   that margin. HiGHS finds them with the trajectory fixed; the choices are then independent,
+   that margin. The solver finds them with the trajectory fixed; the choices are then independent,
    so presolve settles them almost at once. This needs no knowledge of the encoder's column
    layout, only `planners.milp.model.Layout`.
 2. *Polish* (optional, on by default; `MilpModel.polish_solution`, the same step as
@@ -17,9 +17,10 @@ states, inputs, ``|u|`` columns, rho, binaries and the encoding's auxiliaries) i
    the best plan with the gradient plan's combinatorial choices, at least as good as the
    plan itself.
 
-The vector is checked against every bound and row (to 1e-7) before it is handed to HiGHS
-with ``setSolution`` (`apply_warm_start`). `solve_timed` solves a model while recording, with
-HiGHS's improving-solution callback, the time to the first incumbent and to the final one.
+The vector is checked against every bound and row (to 1e-7) before it is handed to the
+solver as its start (`apply_warm_start`). `solve_timed` solves a model while recording, with
+the solver's improving-solution callback, the time to the first incumbent and to the final
+one.
 """
 
 from __future__ import annotations
@@ -27,16 +28,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import highspy
 import numpy as np
 
-from planners.errors import SolverError
 from planners.milp.model import MilpModel
 from planners.milp.model import MilpSolution
 from planners.plan import Plan
 from planners.plan import PlanStatus
-
-_FEASIBLE = highspy.kSolutionStatusFeasible
 
 
 @dataclass(frozen=True)
@@ -148,24 +145,6 @@ def _fixed_columns(model: MilpModel, plan: Plan) -> tuple[np.ndarray, np.ndarray
     return np.concatenate(cols).astype(np.int32), np.concatenate(vals)
 
 
-def _solve_with_fixed(model: MilpModel, cols: np.ndarray, vals: np.ndarray, *,
-                      time_limit: float) -> np.ndarray | None:
-    """Solve with ``cols`` fixed at ``vals``, then restore the model. Returns the solution
-    or None."""
-    h = model.highs
-    lo, hi = model.col_lower[cols].copy(), model.col_upper[cols].copy()
-    h.changeColsBounds(cols.size, cols, vals, vals)
-    try:
-        h.setOptionValue("output_flag", False)
-        h.setOptionValue("time_limit", float(time_limit))
-        h.run()
-        ok = h.getInfo().primal_solution_status == _FEASIBLE
-        return np.array(h.getSolution().col_value) if ok else None
-    finally:
-        h.changeColsBounds(cols.size, cols, lo, hi)
-        h.clearSolver()
-
-
 def warm_start_solution(model: MilpModel, plan: Plan, *, polish: bool = True,
                         time_limit: float = 10.0, tol: float = 1e-7) -> WarmStart:
     """A complete, checked MILP solution from ``plan`` (see the module docstring).
@@ -209,7 +188,7 @@ def warm_start_solution(model: MilpModel, plan: Plan, *, polish: bool = True,
             plan_rho < float(plan.rho_min) - 1e-9):
         return failed(f"the plan's robustness {plan_rho:.4g} is below rho_min "
                       f"{plan.rho_min:.4g}")
-    full = _solve_with_fixed(model, cols, vals, time_limit=time_limit)
+    full = model.solve_with_fixed(cols, vals, time_limit=time_limit)
     if full is None:
         return failed("no binaries make the model's rows hold on this trajectory")
     full[model.integer_cols] = np.round(full[model.integer_cols])
@@ -232,18 +211,15 @@ def warm_start_solution(model: MilpModel, plan: Plan, *, polish: bool = True,
 
 
 def apply_warm_start(model: MilpModel, warm: WarmStart) -> None:
-    """Give ``warm`` to HiGHS as its starting incumbent (``setSolution``).
+    """Give ``warm`` to the solver as its starting incumbent for the next solve.
 
     Raises:
         ValueError: the warm start is not feasible.
-        SolverError: HiGHS rejected it.
+        SolverError: the solver rejected it.
     """
     if not warm.feasible or warm.values is None:
         raise ValueError(f"infeasible warm start: {warm.message}")
-    idx = np.arange(warm.values.size, dtype=np.int32)
-    status = model.highs.setSolution(idx.size, idx, np.asarray(warm.values, float))
-    if status not in (highspy.HighsStatus.kOk, highspy.HighsStatus.kWarning):
-        raise SolverError(f"HiGHS setSolution failed with status {status.name}")
+    model.solver.set_start(np.asarray(warm.values, float))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -256,24 +232,16 @@ def solve_timed(model: MilpModel, *, warm: WarmStart | None = None,
                 ) -> TimedSolve:
     """Solve ``model`` (optionally from ``warm``), recording the incumbents' times.
 
-    The times are HiGHS's own running times of its improving-solution events; the total is
-    wall-clock around the run. No LP polish (`MilpModel.solve` with ``polish=False``).
+    The times are the solver's own running times of its improving-solution events; the
+    total is wall-clock around the run. No LP polish (`MilpModel.solve` with
+    ``polish=False``).
     """
-    h = model.highs
     incumbents: list[tuple[float, float]] = []
-
-    def record(event) -> None:
-        data = event.data_out
-        incumbents.append((float(data.running_time), float(data.objective_function_value)))
-
-    h.cbMipImprovingSolution.subscribe(record)
-    try:
-        if warm is not None:
-            apply_warm_start(model, warm)
-        solution = model.solve(time_limit=time_limit, threads=threads,
-                               mip_rel_gap=mip_rel_gap, mip_abs_gap=mip_abs_gap, polish=False)
-    finally:
-        h.cbMipImprovingSolution.unsubscribe(record)
+    if warm is not None:
+        apply_warm_start(model, warm)
+    solution = model.solve(time_limit=time_limit, threads=threads, mip_rel_gap=mip_rel_gap,
+                           mip_abs_gap=mip_abs_gap, polish=False,
+                           on_incumbent=lambda t, obj: incumbents.append((t, obj)))
     first = incumbents[0][0] if incumbents else None
     best = None
     if incumbents and solution.objective is not None:

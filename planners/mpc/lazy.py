@@ -235,7 +235,7 @@ class StepSolver:
         n_inv = len(self.spec.invariants)
         total, iterations, activated = 0.0, 0, 0
         if not self.warm_start:
-            self.model.milp.highs.clearSolver()
+            self.model.milp.solver.forget()
         presolved = None
         while True:
             iterations += 1

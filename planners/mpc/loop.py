@@ -66,6 +66,8 @@ import numpy as np
 
 from planners.errors import ScenarioError
 from planners.milp.diagnosis import check_regions
+from planners.milp.solvers import SOLVER_LABELS
+from planners.milp.solvers import check_solver
 from planners.mpc.check import TraceChecker
 from planners.mpc.lazy import Instances
 from planners.mpc.lazy import StepRequest
@@ -148,7 +150,7 @@ def run_mpc(
         state_upper=scenario.state_upper, input_lower=scenario.input_lower,
         input_upper=scenario.input_upper, rho_min=rho, big_m=o.big_m,
         terminal_channels=terminal.channels, terminal_weight=o.terminal_weight,
-        damping_weight=o.damping_weight, verbose=o.verbose)
+        damping_weight=o.damping_weight, verbose=o.verbose, solver=o.solver)
     bodies = tuple(p.body for p in spec.invariants) + tuple(g.body for g in spec.goals)
     checker = TraceChecker(bodies, system.n_outputs)
     for index, body_depth in enumerate([p.depth for p in spec.invariants]
@@ -158,7 +160,7 @@ def run_mpc(
             checker.compile(index, body_depth + 1)     # goal checks of executed samples
     setup_time = time.perf_counter() - setup_start
     solve_options = {"time_limit": o.time_limit, "mip_rel_gap": o.mip_rel_gap,
-                     "threads": o.threads, "options": dict(SOLVER_OPTIONS)}
+                     "threads": o.threads, "options": {"highs": dict(SOLVER_OPTIONS)}}
     solver = StepSolver(model, spec, checker, system, mode=obstacles, rho_min=rho,
                         max_iterations=o.max_lazy_iterations, warm_start=o.warm_start,
                         solve_options=solve_options, mip_start=o.mip_start)
@@ -171,6 +173,7 @@ def run_mpc(
         "plant": plant, "strategy": strategy, "max_time": float(o.max_time), "big_m": o.big_m,
         "terminal_weight": o.terminal_weight, "damping_weight": o.damping_weight,
         "time_limit": o.time_limit, "mip_rel_gap": o.mip_rel_gap, "threads": o.threads,
+        "solver": o.solver,
     })
     if loop.interrupted:
         result = dataclasses.replace(result, status=MpcStatus.INTERRUPTED)
@@ -200,6 +203,7 @@ def _check_options(scenario: Scenario, options: MpcOptions | None) -> MpcOptions
     options = MpcOptions() if options is None else options
     if not isinstance(options, MpcOptions):
         raise TypeError(f"options must be an MpcOptions, got {type(options).__name__}")
+    check_solver(options.solver)  # a missing package or licence: before any work
     if options.plant == "unicycle" and (scenario.system.n_states,
                                         scenario.system.n_inputs) != (4, 2):
         raise ScenarioError("the unicycle plant needs the 2D double integrator "
@@ -391,6 +395,7 @@ class _Loop:
         extra = 0.0
         kind = "infeasible" if outcome.solution.status.code == "infeasible" else "solver"
         status = outcome.solution.model_status
+        label = SOLVER_LABELS[outcome.solution.solver]
         goal = self.active if (self.active is not None and request.goal_on.any()) else None
         if goal is not None:
             retry = self.solver.solve(request, goals=False)
@@ -405,7 +410,7 @@ class _Loop:
                     action="safety-only re-solve (goal dropped)",
                     message=f"no input meets goal {g.name!r} ({g.text}) in steps "
                             f"[{g.window[0]}, {g.window[1]}] from the state at step {t} "
-                            f"(HiGHS: {status}); applied the safety-only plan"))
+                            f"({label}: {status}); applied the safety-only plan"))
                 return plan[0], extra
         culprit = None
         live = np.flatnonzero(request.required.any(axis=1))
@@ -434,6 +439,6 @@ class _Loop:
                    f"{window[1]}]"
         self.failures.append(StepFailure(
             step=t, kind=kind, name=name, text=text, subformula=sub, window=window,
-            action=action, message=f"{what} from the state at step {t} (HiGHS: {status}); "
+            action=action, message=f"{what} from the state at step {t} ({label}: {status}); "
                                    f"applied the {action}"))
         return np.asarray(u, float), extra

@@ -108,9 +108,9 @@ class WindowModel:
     """The MPC's MILP (see the module docstring) and the per-step bound changes.
 
     Attributes:
-        milp: the underlying `MilpModel` (HiGHS object kept between solves).
+        milp: the underlying `MilpModel` (the solver's model kept between solves).
         layout: the `WindowLayout`.
-        build_time: seconds spent building and passing the model to HiGHS.
+        build_time: seconds spent building and passing the model to the solver.
     """
 
     def __init__(self, milp: MilpModel, layout: WindowLayout, build_time: float) -> None:
@@ -172,9 +172,7 @@ class WindowModel:
         live = int(flags.sum())
         if self._integrality is not None and np.array_equal(flags, self._integrality):
             return live
-        status = self.milp.highs.changeColsIntegrality(
-            lay.integer_cols.size, lay.integer_cols, flags.astype(np.uint8))
-        self.milp._check(status, "changeColsIntegrality")
+        self.milp.solver.set_integrality(lay.integer_cols.astype(np.int32, copy=False), flags)
         # A MIP solve's polish sets every binary integral again when it ends.
         self._integrality = None if live else flags
         return live
@@ -240,8 +238,7 @@ class WindowModel:
         built consistent); the model's copies of the bounds are kept in step with HiGHS."""
         milp = self.milp
         cols = cols.astype(np.int32, copy=False)
-        milp._check(milp.highs.changeColsBounds(cols.size, cols, lower, upper),
-                    "changeColsBounds")
+        milp.solver.set_col_bounds(cols, lower, upper)
         milp.col_lower[cols] = lower
         milp.col_upper[cols] = upper
 
@@ -293,6 +290,7 @@ def build_window_model(
     state_upper: np.ndarray, input_lower: np.ndarray, input_upper: np.ndarray,
     rho_min: float, big_m: str | float = "tight", terminal_channels: tuple[int, ...] = (),
     terminal_weight: float = 10.0, damping_weight: float = 10.0, verbose: bool = False,
+    solver: str = "highs",
 ) -> WindowModel:
     """Build the window MILP once (see the module docstring).
 
@@ -308,7 +306,8 @@ def build_window_model(
         terminal_channels: signal channels of the terminal rows (empty: none).
         terminal_weight: cost per unit of ``|y_{L-1} - target|`` on those channels.
         damping_weight: cost per unit of ``|y_{L-1} - y_{L-2}|`` on those channels.
-        verbose: HiGHS console output.
+        verbose: the solver's console output.
+        solver: the back end (`planners.milp.solvers`), kept for the whole run.
     """
     start = time.perf_counter()
     A, B, C, D = (np.asarray(getattr(system, k), float) for k in "ABCD")
@@ -408,7 +407,7 @@ def build_window_model(
                     n_fixed=h + 1, A=A, B=B)
     info = BuildInfo(encoding="strong", objective="min-input", big_m=big_m,
                      reachability=False, stats=encoder.stats)
-    milp = MilpModel(arrays, layout, info, verbose=verbose)
+    milp = MilpModel(arrays, layout, info, verbose=verbose, solver=solver)
     milp._box_lower = np.tile(x_lo, L)
     milp._box_upper = np.tile(x_hi, L)
     window = WindowLayout(

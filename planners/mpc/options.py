@@ -6,6 +6,7 @@ import math
 import numbers
 from dataclasses import dataclass
 
+from planners.milp.solvers import SOLVERS
 from planners.mpc.lazy import OBSTACLE_MODES
 from planners.mpc.plant import PLANTS
 from planners.mpc.strategy import STRATEGIES
@@ -40,7 +41,9 @@ class MpcOptions:
         threads: HiGHS threads (None: HiGHS's default).
         max_lazy_iterations: lazy solves per step at most (>= 1).
         heading0: the unicycle's initial heading (radians); None: see `planners.mpc.plant`.
-        verbose: HiGHS console output.
+        verbose: the solver's console output.
+        solver: the MILP back end, ``"highs"`` (default) or ``"gurobi"``
+            (`planners.milp.solvers`); one model per run on either.
     """
 
     horizon: int = 20
@@ -61,6 +64,7 @@ class MpcOptions:
     max_lazy_iterations: int = 25
     heading0: float | None = None
     verbose: bool = False
+    solver: str = "highs"
 
     def __post_init__(self) -> None:
         for name, least in (("horizon", 1), ("history", 0)):
@@ -99,6 +103,9 @@ class MpcOptions:
         if not (_is_int(self.max_lazy_iterations) and self.max_lazy_iterations >= 1):
             raise ValueError(f"max_lazy_iterations must be a positive integer, got "
                              f"{self.max_lazy_iterations!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got "
+                             f"{self.solver!r}")
         if self.heading0 is not None and not _is_real(self.heading0):
             raise ValueError(f"heading0 must be a finite angle in radians, got "
                              f"{self.heading0!r}")
