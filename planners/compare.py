@@ -36,6 +36,7 @@ import numpy as np
 from planners.gradient.planner import GradientOptions
 from planners.gradient.planner import plan_gradient
 from planners.milp.diagnosis import check_encodable
+from planners.milp.options import MilpOptions
 from planners.milp.planner import build_model
 from planners.milp.planner import plan_from_solution
 from planners.milp.warmstart import TimedSolve
@@ -127,7 +128,7 @@ def _plan(model, scenario: Scenario, timed: TimedSolve) -> Plan | None:
 def compare_planners(
     scenario: Scenario, *, objective: str | None = "max-rho", input_weight: float | None = None,
     gradient_options: GradientOptions | None = None, time_limit: float | None = None,
-    threads: int | None = None,
+    threads: int | None = None, solver: str = "highs",
 ) -> Comparison:
     """Run both planners on ``scenario`` and cross-check them (see the module docstring).
 
@@ -138,7 +139,8 @@ def compare_planners(
         input_weight: lambda of max-rho (default: the scenario's).
         gradient_options: `GradientOptions` of the gradient planner.
         time_limit: MILP time limit per solve in seconds (default: the scenario's).
-        threads: HiGHS threads.
+        threads: MILP solver threads.
+        solver: the MILP back end (`planners.milp.solvers`: ``"highs"``, ``"gurobi"``).
 
     Returns:
         The `Comparison`.
@@ -158,11 +160,12 @@ def compare_planners(
             (1e-6 if opts.objective == "max-rho" else 1e-4),
             "mip_abs_gap": 1e-7 if opts.objective == "max-rho" else 1e-6}
     phase(f"{sc.name}: MILP cold")
-    cold_model = build_model(sc)
+    milp_options = MilpOptions(solver=solver)
+    cold_model = build_model(sc, milp_options)
     cold = solve_timed(cold_model, time_limit=opts.time_limit, threads=opts.threads, **gaps)
     milp = _plan(cold_model, sc, cold)
     phase(f"{sc.name}: MILP warm-started from the gradient plan")
-    warm_model = build_model(sc)
+    warm_model = build_model(sc, milp_options)
     warm_start = warm_start_solution(warm_model, gradient)
     warm = milp_warm = None
     if warm_start.feasible:
@@ -226,7 +229,7 @@ def _checks(sc: Scenario, gradient: Plan, milp: Plan | None, milp_warm: Plan | N
                 warm_start.objective < milp_minimised - tol):
             problems.append(
                 f"{name}: the polished warm start's objective {warm_start.objective:.6g} beats "
-                f"the MILP optimum {milp_minimised:.6g} (HiGHS's minimised values)")
+                f"the MILP optimum {milp_minimised:.6g} (the solver's minimised values)")
     if optimal and milp_warm is not None and milp_warm.status is PlanStatus.OPTIMAL:
         a, b = plan_value(milp, kind, weight), plan_value(milp_warm, kind, weight)
         if abs(a - b) > 1e-4 * (1.0 + abs(a)):

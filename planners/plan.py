@@ -38,7 +38,8 @@ class PlanStatus(enum.Enum):
     """Outcome of a planner run. Each member carries a ``message`` and ``has_plan``."""
 
     OPTIMAL = ("optimal", "proven optimal to the requested MIP gap (|objective - bound| <= "
-               "gap * |objective|, with HiGHS's bound on the best possible objective)", True)
+               "gap * |objective|, with the solver's bound on the best possible objective)",
+               True)
     FEASIBLE = ("feasible", "a plan that meets every constraint, without a proof of optimality",
                 True)
     TIME_LIMIT = ("time-limit", "time limit reached: best plan found so far, see mip_gap", True)

@@ -22,7 +22,7 @@ def test_run_go_to_goal_prints_summary_and_writes_figure(tmp_path, capsys):
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert "go-to-goal: success" in captured.out
-    assert "solver time: total" in captured.out and "python time" in captured.out
+    assert "solver time (HiGHS): total" in captured.out and "python time" in captured.out
     assert "goal" in captured.out and f"figure written to {out}" in captured.out
     assert out.stat().st_size > 10_000 and out.read_bytes()[:4] == b"\x89PNG"
     # stderr is not a terminal here: plain progress lines only, none on stdout

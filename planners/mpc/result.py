@@ -13,6 +13,7 @@ from dataclasses import field
 
 import numpy as np
 
+from planners.milp.solvers import SOLVER_LABELS
 from planners.plan import meets_requirement
 from stljax.language.formula import Formula
 
@@ -48,7 +49,7 @@ class StepFailure:
 
     Attributes:
         step: the step (time index) at which it happened.
-        kind: ``"infeasible"`` (no input meets every live row), ``"solver"`` (HiGHS stopped
+        kind: ``"infeasible"`` (no input meets every live row), ``"solver"`` (the solver stopped
             without a solution), ``"deadline"`` (a goal window passed unmet), ``"violation"``
             (the executed trajectory broke an invariant, e.g. after a fallback) or
             ``"bounds"`` (a measured state left the state bounds).
@@ -107,7 +108,7 @@ class StepTimes:
     """Per-step figures of a run, each an ``(T,)`` array over the executed steps.
 
     Attributes:
-        solve: seconds inside HiGHS (every solve of the step: lazy iterations, polish LP,
+        solve: seconds inside the solver (every solve of the step: lazy iterations, polish LP,
             fallback re-solves).
         python: seconds of the MPC's own work in the step (bounds, checks, warm start,
             bookkeeping), excluding the plant simulation.
@@ -207,7 +208,7 @@ class MpcResult:
 
     @property
     def total_solve_time(self) -> float:
-        """Seconds inside HiGHS over the run."""
+        """Seconds inside the solver over the run."""
         return float(self.times.solve.sum())
 
     @property
@@ -235,7 +236,8 @@ class MpcResult:
             f"strategy {o.get('strategy')}",
             f"  model: {self.model_size}, built in {self.build_time * 1e3:.1f} ms (set-up "
             f"{self.setup_time * 1e3:.1f} ms)",
-            f"  solver time: total {self.total_solve_time:.3f} s, per step median "
+            f"  solver time ({SOLVER_LABELS[o.get('solver', 'highs')]}): total "
+            f"{self.total_solve_time:.3f} s, per step median "
             f"{t.percentile('solve', 50) * 1e3:.2f} ms, p95 {t.percentile('solve', 95) * 1e3:.2f}"
             f" ms, max {t.percentile('solve', 100) * 1e3:.2f} ms",
             f"  python time: total {self.total_python_time:.3f} s, per step median "

@@ -2,8 +2,33 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 from pathlib import Path
+
+SOLVER_HELP = ("the MILP solver: highs (default, always installed) or gurobi (pip install "
+               "'stlkit[gurobi]' and a Gurobi licence; pip's own licence solves models of up "
+               "to 2000 variables and 2000 rows)")
+
+
+def add_solver_argument(parser: argparse.ArgumentParser) -> None:
+    """``--solver {highs,gurobi}``."""
+    from planners.milp.solvers import SOLVERS
+
+    parser.add_argument("--solver", choices=SOLVERS, default="highs", help=SOLVER_HELP)
+
+
+def solver_problem(solver: str) -> str | None:
+    """Why ``solver`` cannot run here (package or licence missing; None: it can), checked
+    before any work."""
+    from planners.errors import SolverUnavailableError
+    from planners.milp.solvers import check_solver
+
+    try:
+        check_solver(solver)
+    except SolverUnavailableError as exc:
+        return str(exc)
+    return None
 
 
 def figure_path_problem(path: str) -> str | None:

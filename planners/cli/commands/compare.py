@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from planners.cli.commands._checks import add_solver_argument
+
 NAME = "compare"
 HELP = ("Run the gradient planner and the MILP (cold and warm-started from the gradient plan) "
         "on a scenario, or on every built-in one with --all, and cross-check them.")
@@ -43,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="both planners' objective (default max-rho)")
     parser.add_argument("--time-limit", type=_positive_float,
                         help="MILP time limit per solve, seconds (default: the scenario's)")
-    parser.add_argument("--threads", type=_positive_int, help="HiGHS threads")
+    parser.add_argument("--threads", type=_positive_int, help="MILP solver threads")
+    add_solver_argument(parser)
     parser.add_argument("--out", metavar="FIG",
                         help="write the figure here (.png, .pdf, ...); with --all, a folder")
 
@@ -56,17 +59,23 @@ def run(args: argparse.Namespace) -> int:
     if args.all == (args.scenario is not None):
         print(f"{prog}: give either a SCENARIO or --all", file=sys.stderr)
         return 2
+    from planners.cli.commands._checks import solver_problem
     from planners.compare import compare_planners
     from planners.compare import compare_table
     from planners.compare import comparison_summary
     from planners.errors import InfeasibleSpecError
     from planners.errors import ScenarioError
     from planners.errors import SolverError
+    from planners.errors import SolverUnavailableError
     from planners.gradient.planner import GradientOptions
     from planners.scenarios.scenario import builtin_scenarios
     from planners.scenarios.scenario import load_scenario
 
     names = list(builtin_scenarios()) if args.all else [args.scenario]
+    problem = solver_problem(args.solver)
+    if problem is not None:
+        print(f"{prog}: {problem}", file=sys.stderr)
+        return 2
     try:
         options = GradientOptions(restarts=args.restarts, seed=args.seed,
                                   **({"iterations": args.iterations} if args.iterations else {}))
@@ -99,9 +108,11 @@ def run(args: argparse.Namespace) -> int:
             try:
                 done.append((scenario, compare_planners(
                     scenario, objective=args.objective, gradient_options=options,
-                    time_limit=args.time_limit, threads=args.threads)))
+                    time_limit=args.time_limit, threads=args.threads, solver=args.solver)))
             except (InfeasibleSpecError, SolverError, ScenarioError, ValueError) as exc:
                 code = 1 if isinstance(exc, InfeasibleSpecError | SolverError) else 2
+                if isinstance(exc, SolverUnavailableError):
+                    code = 2
                 failure = (f"{prog}: {scenario.name}: {exc}", code)
                 break
     interrupted = monitor.interrupted.is_set()

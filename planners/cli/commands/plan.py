@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import math
 
+from planners.cli.commands._checks import add_solver_argument
 from planners.milp.planner import SEED_SOURCES
 
 NAME = "plan"
-HELP = ("Plan a scenario open loop with the exact MILP planner (HiGHS): print a summary table "
-        "and optionally write a figure.")
+HELP = ("Plan a scenario open loop with the exact MILP planner (HiGHS, or Gurobi with "
+        "--solver gurobi): print a summary table and optionally write a figure.")
 
 
 def _big_m(text: str) -> str | float:
@@ -36,15 +37,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                      "1000")
     parser.add_argument("--horizon", type=int, help="planning horizon in steps")
     parser.add_argument("--time-limit", type=float, help="solver time limit in seconds")
-    parser.add_argument("--threads", type=int, help="HiGHS threads")
+    parser.add_argument("--threads", type=int, help="solver threads")
     parser.add_argument("--mip-gap", type=float,
                         help="relative MIP gap, 0 <= gap < 1: stop once |objective - bound| <= "
-                             "gap * |objective| (HiGHS's bound on the best possible objective)")
+                             "gap * |objective| (the solver's bound on the best possible "
+                             "objective)")
     parser.add_argument("--input-weight", type=float, help="lambda of the max-rho objective")
     parser.add_argument("--encoding", choices=("strong", "standard"), default="strong",
                         help="our encoding (default) or stlpy's standard one (baseline)")
     parser.add_argument("--warm-start", choices=tuple(SEED_SOURCES),
-                        help="start HiGHS from a plan of the gradient planner (stopped at its "
+                        help="start the solver from a plan of the gradient planner (stopped at its "
                              "first plan that meets the spec; JAX compiles it on first use) or "
                              "of the closed-loop MPC")
     parser.add_argument("--tighten", action="store_true",
@@ -53,15 +55,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "model; an error elsewhere, a note on stderr when the warm start "
                              "misses the spec")
     parser.add_argument("--out", metavar="FIG", help="write the figure here (.png, .pdf, ...)")
-    parser.add_argument("--verbose", action="store_true", help="show HiGHS's log")
+    parser.add_argument("--verbose", action="store_true", help="show the solver's log")
+    add_solver_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     import sys
 
+    from planners.cli.commands._checks import solver_problem
     from planners.errors import InfeasibleSpecError
     from planners.errors import ScenarioError
     from planners.errors import SolverError
+    from planners.errors import SolverUnavailableError
     from planners.milp.options import MilpOptions
     from planners.milp.planner import plan_milp
     from planners.scenarios.scenario import load_scenario
@@ -81,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
-    problem = _option_problem(args, scenario)
+    problem = _option_problem(args, scenario) or solver_problem(args.solver)
     if problem is not None:
         print(f"{prog}: {problem}", file=sys.stderr)
         return 2
@@ -92,14 +97,17 @@ def run(args: argparse.Namespace) -> int:
     with monitoring(prog) as monitor:
         try:
             options = MilpOptions(encoding=args.encoding, verbose=args.verbose,
-                                  tighten=args.tighten)
+                                  tighten=args.tighten, solver=args.solver)
             plan = plan_milp(scenario, options, warm_start=args.warm_start)
         except (InfeasibleSpecError, SolverError, ScenarioError, ValueError) as exc:
             failure = exc
     interrupted = monitor.interrupted.is_set()
     if failure is not None and interrupted:
-        print(f"{prog}: interrupted before HiGHS found a plan", file=sys.stderr)
+        print(f"{prog}: interrupted before the solver found a plan", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if isinstance(failure, SolverUnavailableError):  # e.g. too large for the licence
+        print(f"{prog}: {failure}", file=sys.stderr)
+        return 2
     if isinstance(failure, InfeasibleSpecError):
         print(f"{prog}: infeasible: {failure}", file=sys.stderr)
         return 1
@@ -149,16 +157,18 @@ def _option_problem(args: argparse.Namespace, scenario) -> str | None:
 
 def status_text(plan) -> str:
     """The plan's status in words; for a proven optimum, the bound that proves it."""
+    from planners.milp.solvers import SOLVER_LABELS
     from planners.plan import PlanStatus
 
     bound = plan.info.get("dual_bound")
     if plan.status is not PlanStatus.OPTIMAL or bound is None or not math.isfinite(bound):
         return plan.status.message
-    if plan.objective_kind == "max-rho":  # HiGHS minimised -(rho - lambda sum|u|)
+    label = SOLVER_LABELS[plan.info.get("solver", "highs")]
+    if plan.objective_kind == "max-rho":  # the model minimised -(rho - lambda sum|u|)
         return (f"proven optimal to the MIP gap: no plan has rho - lambda sum|u| above "
-                f"{-bound:.6g} (HiGHS's bound)")
+                f"{-bound:.6g} ({label}'s bound)")
     return (f"proven optimal to the MIP gap: no plan with rho >= rho_min has sum |u| below "
-            f"{bound:.6g} (HiGHS's bound)")
+            f"{bound:.6g} ({label}'s bound)")
 
 
 def requirement_text(plan) -> str:
@@ -173,12 +183,13 @@ def requirement_text(plan) -> str:
 
 def summary_table(scenario, plan) -> str:
     """The table printed by ``planners plan``."""
+    from planners.milp.solvers import SOLVER_LABELS
     from planners.plan import PlanStatus
 
     size = plan.model_size
     if plan.mip_gap is None:
         gap = "-"
-    elif not math.isfinite(plan.mip_gap):  # no dual bound yet: HiGHS stopped in its root node
+    elif not math.isfinite(plan.mip_gap):  # no dual bound yet: stopped in the root node
         gap = "unknown (no lower bound yet: the time limit ran out in the root node)"
     else:
         gap = f"{100 * plan.mip_gap:.3g} %"
@@ -198,6 +209,7 @@ def summary_table(scenario, plan) -> str:
                   f"rows, {size.n_nonzeros} nonzeros" if size else "-"),
         ("encoding", f"{plan.info.get('encoding')} (big-M {plan.info.get('big_m')}, "
                      f"{plan.info.get('node_count')} B&B nodes)"),
+        ("solver", SOLVER_LABELS[plan.info.get("solver", "highs")]),
         ("build time", f"{plan.build_time:.3f} s"),
         ("solve time", f"{plan.solve_time:.3f} s"),
     ]
@@ -229,7 +241,8 @@ def summary_table(scenario, plan) -> str:
                     else "")
         start = plan.info.get("warm_start_objective")
         given = ("used" if start is None else
-                 f"HiGHS started from the best plan with its choices, objective {start:.6g}")
+                 f"{SOLVER_LABELS[plan.info.get('solver', 'highs')]} started from the best "
+                 f"plan with its choices, objective {start:.6g}")
         rows.append(("warm start", f"{seed['source']} plan, exact rho {seed['exact_rho']:.6g}, "
                                    f"{seed['seconds']:.3f} s{compiled}; "
                                    + (given if used else "not a feasible MILP point: unused")))

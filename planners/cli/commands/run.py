@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from planners.cli.commands._checks import add_solver_argument
+
 NAME = "run"
 HELP = (
     "Run the STL receding-horizon MPC closed loop on a scenario (a built-in name such as "
@@ -35,9 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default) or nothing")
     parser.add_argument("--no-warm-start", action="store_true",
                         help="clear the solver's state before every step")
-    parser.add_argument("--threads", type=int, default=1, help="HiGHS threads (1)")
+    parser.add_argument("--threads", type=int, default=1, help="solver threads (1)")
     parser.add_argument("--time-limit", type=float, default=5.0, metavar="SECONDS",
                         help="solver time limit per solve (5)")
+    add_solver_argument(parser)
 
 
 def _fail(message: str, code: int) -> int:
@@ -47,10 +50,12 @@ def _fail(message: str, code: int) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from planners.cli.commands._checks import figure_path_problem
+    from planners.cli.commands._checks import solver_problem
     from planners.cli.commands._checks import threads_problem
     from planners.errors import InfeasibleSpecError
     from planners.errors import ScenarioError
     from planners.errors import SolverError
+    from planners.errors import SolverUnavailableError
     from planners.mpc.loop import run_mpc
     from planners.mpc.options import MpcOptions
     from planners.mpc.result import MpcStatus
@@ -58,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     from planners.scenarios.scenario import load_scenario
 
     problem = threads_problem(args.threads) or (figure_path_problem(args.out) if args.out
-                                                else None)
+                                                else None) or solver_problem(args.solver)
     if problem is not None:
         return _fail(problem, 2)
     try:
@@ -70,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             horizon=args.horizon, history=args.history, rho_min=args.rho_min,
             max_time=args.max_time, obstacles=args.obstacles, plant=args.plant,
             strategy=args.strategy, warm_start=not args.no_warm_start, threads=args.threads,
-            time_limit=args.time_limit)
+            time_limit=args.time_limit, solver=args.solver)
     except ValueError as exc:
         return _fail(str(exc), 2)
     from planners.progress import EXIT_INTERRUPTED
@@ -87,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         except (ScenarioError, MpcSpecError, InfeasibleSpecError, SolverError) as exc:
             failure = exc
     if failure is not None:
-        code = 2 if isinstance(failure, ScenarioError | MpcSpecError) else 1
+        code = 2 if isinstance(failure, ScenarioError | MpcSpecError
+                               | SolverUnavailableError) else 1
         return _fail(str(failure).splitlines()[0], code)
     print(result.summary())
     if args.out:
