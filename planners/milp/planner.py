@@ -1,4 +1,5 @@
-"""The exact planner: one mixed-integer linear program over the whole horizon, solved by HiGHS.
+"""The exact planner: one mixed-integer linear program over the whole horizon, solved by HiGHS
+(default) or Gurobi (`planners.milp.solvers`).
 
 `plan_milp` solves, for a `Scenario` with dynamics ``x_{t+1} = A x_t + B u_t``, signal
 ``y_t = C x_t + D u_t``, state and input boxes and a specification phi (horizon T), either
@@ -52,6 +53,7 @@ from planners.milp.model import build_milp
 from planners.milp.options import ENCODINGS  # noqa: F401 (re-exported)
 from planners.milp.options import MilpOptions
 from planners.milp.solvers import SOLVER_LABELS
+from planners.milp.solvers import check_solver
 from planners.milp.tighten import solve_tightened
 from planners.milp.waiting import WaitingReduction
 from planners.milp.waiting import waiting_reduction
@@ -76,7 +78,7 @@ def build_model(
     requirements: tuple[tuple[Formula, np.ndarray], ...] = (),
     step_bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MilpModel:
-    """Build (and pass to HiGHS) the MILP of a scenario without solving it.
+    """Build (and pass to the solver) the MILP of a scenario without solving it.
 
     Args:
         scenario: the problem; its `PlannerOptions` give the objective, rho_min, big-M,
@@ -84,7 +86,7 @@ def build_model(
         options: `MilpOptions` (default: ``MilpOptions()``); of them the encoding,
             ``reachability`` (makes the model specific to x0; use False for a model whose
             fixed states will change), ``choice_cuts`` (None: on; also x0-specific) and
-            ``verbose`` apply here.
+            ``verbose`` and ``solver`` apply here.
         fixed_states: ``(k, n)`` leading states fixed (default: just ``x0``).
         eval_times: signal indices at which the spec must hold (default ``[0]``).
         truncate: truncated semantics at the horizon's end instead of an error.
@@ -128,9 +130,9 @@ def build_model(
 
 def plan_milp(
     scenario: Scenario, options: MilpOptions | None = None, *,
-    warm_start: Plan | np.ndarray | str | None = None,
+    warm_start: Plan | np.ndarray | str | None = None, solver: str | None = None,
 ) -> Plan:
-    """Plan open loop over the whole horizon with HiGHS (see the module docstring).
+    """Plan open loop over the whole horizon (see the module docstring).
 
     Args:
         scenario: the problem; its `PlannerOptions` give the objective (``"min-input"`` or
@@ -140,13 +142,15 @@ def plan_milp(
             for max-rho) and the input weight lambda of max-rho; change them with
             ``scenario.with_options(time_limit=10, ...)``.
         options: how the MILP is built and solved (`MilpOptions`; default ``MilpOptions()``).
-        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to HiGHS as a starting solution
+        warm_start: a `Plan` or ``(T_u, m)`` inputs, given to the solver as a starting solution
             after `MilpModel.polish_solution` (the best plan with its discrete choices); or
             ``"gradient"``: plan first with the gradient planner (`planners.seeds`,
             stopped at its first plan that meets the spec) and start from that plan; or
             ``"mpc"``: run the receding-horizon MPC closed loop over the horizon and start
             from its inputs (zero after it stops). The seed's seconds are in
             ``info["warm_start"]``, not in ``solve_time``.
+        solver: the back end, ``"highs"`` or ``"gurobi"``: shorthand for
+            ``MilpOptions(solver=...)`` (None: the options' own, HiGHS by default).
 
     Returns:
         The `Plan` (``planner="milp"``); with lazy row generation ``info["lazy"]`` holds the
@@ -156,9 +160,13 @@ def plan_milp(
 
     Raises:
         InfeasibleSpecError: the specification cannot be met (with ``rho >= rho_min``).
-        SolverError: HiGHS stopped without any feasible plan, or failed.
+        SolverError: the solver stopped without any feasible plan, or failed.
+        SolverUnavailableError: the solver cannot run here (package, licence, model size).
     """
     options = _options(options)
+    if solver is not None and solver != options.solver:
+        options = dataclasses.replace(options, solver=solver)
+    check_solver(options.solver)  # before any work: a missing package or licence
     sc = scenario
     opts = sc.options
     _check_encodable(sc, sc.formula)  # before any seed is planned

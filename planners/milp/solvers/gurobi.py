@@ -56,6 +56,8 @@ _STATUS = {
     15: (PlanStatus.FEASIBLE, "user objective limit"),
     16: (PlanStatus.TIME_LIMIT, "work limit"),
     17: (PlanStatus.MEMORY_LIMIT, "memory limit"),
+    18: (PlanStatus.FEASIBLE, "locally optimal"),  # nonlinear models only
+    19: (PlanStatus.INFEASIBLE, "locally infeasible"),
 }
 
 _ENV: list = []  # one Gurobi environment per process: its licence is checked once
