@@ -29,8 +29,8 @@ from planners.milp.planner import build_model
 from planners.milp.planner import plan_milp
 from planners.milp.solvers import SOLVERS
 from planners.milp.solvers import SolveLimits
-from planners.milp.solvers import open_solver
 from planners.milp.solvers import gurobi as gurobi_backend
+from planners.milp.solvers import open_solver
 from planners.mpc.loop import run_mpc
 from planners.mpc.options import MpcOptions
 from planners.plan import PlanStatus
