@@ -89,7 +89,8 @@ class MilpSolution:
         mip_gap: relative gap reported by the solver; dual_bound: its bound on the objective
             (an LP's optimal objective when the model has no binaries).
         solve_time: seconds in the solver (warm-start completion, MIP, polish LP);
-            node_count: branch-and-bound nodes; polished: the final LP polish ran;
+            node_count: branch-and-bound nodes; polished: the binaries of ``values`` are
+            exact 0/1 (as the solver returned them, or after the LP polish);
             warm_start_used: whether a given warm start was feasible and passed to the solver
             (None: none given); warm_start_objective: the objective of the solution passed
             (after `MilpModel.polish_solution` when asked), or None; solver: the back end.
@@ -217,8 +218,9 @@ class MilpModel:
             warm_start: ``(N_u, m)`` inputs; the states are rolled out from the fixed states,
                 the binaries completed (`complete_warm_start`), and the solution given to
                 the solver as its start.
-            polish: after the MIP, fix the binaries to their rounded values and re-solve the LP,
-                so that no row is relaxed by a binary that is only integral to a tolerance.
+            polish: after the MIP, when a binary is integral only to a tolerance, fix the
+                binaries to their rounded values and re-solve the LP, so that no row is relaxed
+                (Gurobi's binaries are exact 0/1 as a rule, HiGHS's most of the time: no LP).
             improve_warm_start: start from `polish_solution` of the warm start (the best plan
                 with its discrete choices, a few LPs) instead of the warm start itself: worth
                 it for a plan that merely meets the spec (a gradient plan), wasted on one that
@@ -243,9 +245,13 @@ class MilpModel:
         values, objective = outcome.values, outcome.objective
         polished = False
         if polish and self.integer_cols.size and values is not None:
-            polished_values, polished_obj = self._polish(values)
-            if polished_values is not None:
-                values, objective, polished = polished_values, polished_obj, True
+            z = values[self.integer_cols]
+            if np.array_equal(z, np.round(z)):  # exact 0/1 already: no row is relaxed
+                polished = True
+            else:
+                polished_values, polished_obj = self._polish(values)
+                if polished_values is not None:
+                    values, objective, polished = polished_values, polished_obj, True
         elapsed = time.perf_counter() - start
         return MilpSolution(
             status=outcome.status, model_status=outcome.status_text, values=values,

@@ -160,9 +160,9 @@ class GurobiSolver(Solver):
         return [items[i] for i in idx.tolist()]
 
     def set_col_bounds(self, cols, lower, upper) -> None:
-        chosen = self._select(self._vars, cols)
-        self.model.setAttr("LB", chosen, _finite(lower, self._inf).tolist())
-        self.model.setAttr("UB", chosen, _finite(upper, self._inf).tolist())
+        chosen = self.x[cols]
+        chosen.LB = _finite(lower, self._inf)
+        chosen.UB = _finite(upper, self._inf)
 
     def set_row_bounds(self, rows, lower, upper) -> None:
         lower, upper = np.asarray(lower, float), np.asarray(upper, float)
