@@ -1,12 +1,14 @@
 """The solver table of issue 22: stlpy + Gurobi, our encoding on Gurobi, ours on HiGHS, the MPC.
 
-For each of stlpy's seven benchmarks at its default horizon and go-to-goal@40, in one run:
+For each of stlpy's seven benchmarks at its default horizon, go-to-goal@40, and the seven at
+the reduced horizons of `bench_milp.SMALL` (``NAME@small``, where stlpy's own models fit the
+size-limited licence), in one run:
 
 - ``stlpy+Gurobi``: stlpy's own `GurobiMICPSolver` on stlpy's own benchmark class, built the
   way stlpy's example scripts build it (same regions, x0, state and input bounds as our
-  scenario; robustness maximised, no quadratic cost, so both sides solve the same max-rho
-  MILP; stlpy adds ``rho >= 0``). Set-up and solve seconds; "too large" where its model
-  exceeds the size-limited licence of pip's gurobipy.
+  scenario; robustness maximised, no quadratic cost, and without stlpy's ``rho >= 0`` row, so
+  both sides solve the same max-rho MILP). Set-up and solve seconds; "too large" where its
+  model exceeds the size-limited licence of pip's gurobipy.
 - ``ours/Gurobi``: `plan_milp(scenario, solver="gurobi")`, wall-clock of the whole call
   (build, value cuts, solve, exact re-check).
 - ``ours/HiGHS``: the same on HiGHS, cold; and from the gradient warm start
@@ -54,9 +56,15 @@ PAPER_MPC = {"go-to-goal": 3.5, "multi-waypoint": 4.7}
 
 
 def scenario(name: str) -> Scenario:
-    """A row's scenario: a built-in at its default horizon, or go-to-goal@40."""
+    """A row's scenario: a built-in at its default horizon, go-to-goal@40, ``NAME@small`` (the
+    reduced horizons of `bench_milp.SMALL`, where stlpy's models fit the free licence) or
+    ``NAME@T``."""
     if name == "go-to-goal@40":
         return dataclasses.replace(load_scenario("go-to-goal"), spec=GO_TO_GOAL_40)
+    if name.endswith("@small"):
+        from bench_milp import SMALL
+
+        return load_scenario(name[: -len("@small")]).with_constants(**SMALL[name[:-6]])
     if "@" in name:
         base, T = name.split("@", 1)
         return load_scenario(base).with_constants(T=float(T))
@@ -117,13 +125,21 @@ def run_stlpy(name: str, sc: Scenario, time_limit: float) -> Cell:
         from stlpy.solvers import GurobiMICPSolver
     except ImportError as exc:
         return Cell(f"not installed ({exc.name})")
+    name = name.split("@", 1)[0]
     if name not in STLPY_BENCHMARKS:
         return Cell("-")
+    class FreeRho(GurobiMICPSolver):
+        """stlpy's solver without its ``rho >= 0`` row: max rho also where the spec cannot
+        be met (the reduced horizons), as our max-rho model."""
+
+        def AddRobustnessConstraint(self, rho_min=0.0):  # noqa: N802 - stlpy's name
+            self.rho.LB = -gp.GRB.INFINITY
+
     bench = stlpy_benchmark(name, sc)
     start = time.perf_counter()
     spec = bench.GetSpecification()
-    solver = GurobiMICPSolver(spec, bench.GetSystem(), np.asarray(sc.x0, float),
-                              int(round(sc.constants.get("T", sc.horizon))), verbose=False)
+    solver = FreeRho(spec, bench.GetSystem(), np.asarray(sc.x0, float),
+                     int(round(sc.constants.get("T", sc.horizon))), verbose=False)
     solver.AddControlBounds(np.asarray(sc.input_lower), np.asarray(sc.input_upper))
     solver.AddStateBounds(np.asarray(sc.state_lower), np.asarray(sc.state_upper))
     solver.model.setParam("TimeLimit", time_limit)
@@ -256,7 +272,8 @@ def main(argv: list[str]) -> int:
         del argv[k: k + 2]
     mpc = "--no-mpc" not in argv
     argv = [a for a in argv if a != "--no-mpc"]
-    names = argv or [*STLPY_BENCHMARKS, "go-to-goal@40"]
+    names = argv or [*STLPY_BENCHMARKS, "go-to-goal@40",
+                     *(f"{name}@small" for name in STLPY_BENCHMARKS)]
     print(table(names, repeat=repeat, mpc=mpc))
     return 0
 

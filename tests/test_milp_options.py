@@ -16,14 +16,15 @@ from planners.scenarios.scenario import load_scenario
 
 def test_defaults_are_the_planner_defaults():
     assert MilpOptions() == MilpOptions(
-        encoding="strong", reachability=True, choice_cuts=None, polish=True, diagnose=True,
+        encoding="strong", reachability=True, choice_cuts=True, polish=True, diagnose=True,
         lazy=LazyOptions(), tighten=False, waiting=True, mip_abs_gap=None, verbose=False)
 
 
 @pytest.mark.parametrize("field, value, match", [
     ("encoding", "stlpy", r"encoding must be one of \('strong', 'standard'\), got 'stlpy'"),
     ("reachability", 1, "reachability must be True or False, got 1"),
-    ("choice_cuts", "auto", "choice_cuts must be True, False or None, got 'auto'"),
+    ("choice_cuts", "auto", "choice_cuts must be True or False, got 'auto'"),
+    ("choice_cuts", None, "choice_cuts must be True or False, got None"),
     ("polish", None, "polish must be True or False, got None"),
     ("diagnose", "yes", "diagnose must be True or False, got 'yes'"),
     ("lazy", True, r"lazy must be a LazyOptions or None \(every instance encoded\), got True"),

@@ -103,20 +103,21 @@ def test_value_cuts_close_the_goal_window_at_the_root():
     assert plan.info["choice_cuts"]["options"] == 51
 
 
-def test_value_cuts_by_default_except_for_warm_started_max_rho():
+def test_value_cuts_by_default_warm_started_or_not():
     # the goal window as given (from rest the waiting reduction leaves no window to cut)
     sc = small("go-to-goal")
     cold = plan_milp(sc.with_options(objective="max-rho"), MilpOptions(waiting=False))
     assert cold.info["choice_cuts"]["options"] > 0
-    # from a warm start a max-rho plan skips them (the root settles it; their LPs cost time)
+    # from a warm start too (on the stlpy benchmarks the bound pays: docs/choices.md)
     warm = plan_milp(sc.with_options(objective="max-rho"), MilpOptions(waiting=False),
                      warm_start=cold)
     recheck(warm, sc)
-    assert warm.info["choice_cuts"] is None
+    assert warm.info["choice_cuts"]["options"] > 0
     assert warm.objective == pytest.approx(cold.objective, abs=1e-6)
-    asked = plan_milp(sc.with_options(objective="max-rho"),
-                      MilpOptions(choice_cuts=True, waiting=False), warm_start=cold)
-    assert asked.info["choice_cuts"]["options"] > 0
+    off = plan_milp(sc.with_options(objective="max-rho"),
+                    MilpOptions(choice_cuts=False, waiting=False), warm_start=cold)
+    assert off.info["choice_cuts"] is None
+    assert off.objective == pytest.approx(cold.objective, abs=1e-6)
     # a min-input proof needs the bound they give: kept with a warm start
     plan = plan_milp(sc, MilpOptions(waiting=False))
     again = plan_milp(sc, MilpOptions(waiting=False), warm_start=plan)

@@ -27,8 +27,7 @@ class MilpOptions:
             encoding with a constant M, the benchmark baseline).
         reachability: tighten the big-M values with the states reachable from x0 per step.
         choice_cuts: value cuts on root-level eventually windows (one LP per option at build
-            time); None: on, except for max-rho with a warm start, where the warm start and
-            the LP bound usually settle the problem at the root.
+            time); on by default, warm starts included (docs/choices.md).
         polish: after the MIP, fix the binaries and re-solve the LP (exact 0/1 binaries).
         diagnose: on infeasibility, re-solve max-rho to name the failing sub-specification.
         lazy: lazy row generation for root conjuncts ``G[a,b] psi`` with a branching body
@@ -50,7 +49,7 @@ class MilpOptions:
 
     encoding: str = "strong"
     reachability: bool = True
-    choice_cuts: bool | None = None
+    choice_cuts: bool = True
     polish: bool = True
     diagnose: bool = True
     lazy: LazyOptions | None = LazyOptions()
@@ -66,13 +65,11 @@ class MilpOptions:
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got "
                              f"{self.solver!r}")
-        for name in ("reachability", "polish", "diagnose", "tighten", "waiting", "verbose"):
+        for name in ("reachability", "choice_cuts", "polish", "diagnose", "tighten", "waiting",
+                     "verbose"):
             value = getattr(self, name)
             if not isinstance(value, bool):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
-        if self.choice_cuts is not None and not isinstance(self.choice_cuts, bool):
-            raise ValueError(f"choice_cuts must be True, False or None, got "
-                             f"{self.choice_cuts!r}")
         if self.lazy is not None and not isinstance(self.lazy, LazyOptions):
             raise ValueError(f"lazy must be a LazyOptions or None (every instance encoded), "
                              f"got {self.lazy!r}")

@@ -85,7 +85,7 @@ def build_model(
             horizon and input weight (change them with ``scenario.with_options(...)``).
         options: `MilpOptions` (default: ``MilpOptions()``); of them the encoding,
             ``reachability`` (makes the model specific to x0; use False for a model whose
-            fixed states will change), ``choice_cuts`` (None: on; also x0-specific) and
+            fixed states will change), ``choice_cuts`` (x0-specific too) and
             ``verbose`` and ``solver`` apply here.
         fixed_states: ``(k, n)`` leading states fixed (default: just ``x0``).
         eval_times: signal indices at which the spec must hold (default ``[0]``).
@@ -118,7 +118,7 @@ def build_model(
             input_lower=sc.input_lower, input_upper=sc.input_upper,
             objective=opts.objective, rho_min=opts.rho_min, input_weight=opts.input_weight,
             big_m=opts.big_m, reachability=options.reachability, encoding=options.encoding,
-            eval_times=times, truncate=truncate, choice_cuts=options.choice_cuts is not False,
+            eval_times=times, truncate=truncate, choice_cuts=options.choice_cuts,
             verbose=options.verbose, requirements=requirements, step_bounds=step_bounds,
             solver=options.solver,
         )
@@ -197,11 +197,6 @@ def plan_milp(
         mip_abs_gap=options.mip_abs_gap if options.mip_abs_gap is not None else abs_default,
         warm_start=inputs0, polish=options.polish, improve_warm_start=True,
         options={"highs": MAX_RHO_HIGHS_OPTIONS} if opts.objective == "max-rho" else None)
-    if options.choice_cuts is None:
-        # from a warm start a max-rho plan is settled at the root: the cuts' LPs only cost
-        # time there; cold, and for min-input proofs, they pay (docs/choices.md)
-        options = dataclasses.replace(
-            options, choice_cuts=inputs0 is None or opts.objective != "max-rho")
     if options.tighten and inputs0 is not None and opts.objective == "min-input" and strong:
         plan = _plan_tightened(sc, spec_nnf, inputs0, options, solve_kwargs)
         if plan is not None:
