@@ -12,7 +12,7 @@ With ``--benchmark-disable`` (CI) only the lazy, warm-started runs execute (a fe
 each); ``STLKIT_BENCH_FULL=1`` adds the full-encoding and cold-start variants and the unicycle
 plant. Also a script that prints one row per variant, all measured in the same process::
 
-    .venv/bin/python benchmarks/bench_mpc.py [--threads N] [--repeat N] [NAME ...]
+    .venv/bin/python benchmarks/bench_mpc.py [--threads N] [--repeat N] [--solver gurobi] [NAME ...]
 """
 
 from __future__ import annotations
@@ -88,7 +88,11 @@ def test_closed_loop(benchmark, name, variant):
 
 
 def main(argv: list[str]) -> int:
-    threads, repeat = 1, 1
+    threads, repeat, solver = 1, 1, "highs"
+    if "--solver" in argv:
+        k = argv.index("--solver")
+        solver = argv[k + 1]
+        del argv[k: k + 2]
     for flag in ("--threads", "--repeat"):
         if flag in argv:
             k = argv.index(flag)
@@ -102,13 +106,13 @@ def main(argv: list[str]) -> int:
     columns = ("success", "steps", "goals_met_s", "solve_total_s", "solve_median_ms",
                "solve_p95_ms", "solve_max_ms", "mip_steps", "mip_median_ms", "lp_median_ms",
                "python_total_s", "python_median_ms", "lazy_solves")
-    print(f"HiGHS threads = {threads}; each row: the run with the least solver time of "
-          f"{repeat}")
+    print(f"solver {solver}, threads = {threads}; each row: the run with the least solver "
+          f"time of {repeat}")
     print(" | ".join(["scenario", "variant", *columns]))
     for name in names:
         scenario = load_scenario(name)
         for label, kwargs in VARIANTS.items():
-            options = MpcOptions(threads=threads, **kwargs)
+            options = MpcOptions(threads=threads, solver=solver, **kwargs)
             runs = [figures(run_mpc(scenario, options)) for _ in range(repeat)]
             info = min(runs, key=lambda r: r["solve_total_s"])
             print(" | ".join([name, label, *(str(info[c]) for c in columns)]), flush=True)

@@ -22,15 +22,15 @@ checked, and the table says where the solvers disagree.
 
     .venv/bin/python benchmarks/bench_solvers.py [--repeat N] [--no-mpc] [NAME ...]
 
-Under pytest (``--benchmark-disable`` in CI) one small case runs every column once and checks
-that all columns reach the same optimum.
+Under pytest (``--benchmark-disable`` in CI) one small case runs every MILP column once and
+checks that they reach the same optimum (the full-mode MPC on both solvers is a test of
+``tests/test_milp_solvers.py``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -47,7 +47,6 @@ from planners.mpc.options import MpcOptions  # noqa: E402
 from planners.scenarios.scenario import Scenario  # noqa: E402
 from planners.scenarios.scenario import load_scenario  # noqa: E402
 
-FULL = os.environ.get("STLKIT_BENCH_FULL") == "1"
 STLPY_BENCHMARKS = ("reach-avoid", "either-or", "narrow-passage", "multi-target",
                     "random-multitarget", "stepping-stones", "door-puzzle")
 GO_TO_GOAL_40 = "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)"
@@ -171,8 +170,8 @@ def run_ours(sc: Scenario, solver: str, warm_start: str | None = None) -> Cell:
     except SolverUnavailableError as exc:
         return Cell("too large" if "too large" in str(exc) else "unavailable", note=str(exc))
     seconds = time.perf_counter() - start
-    note = "" if abs(plan.exact_rho - plan.solver_rho) <= 1e-6 else "exact != solver rho"
-    return Cell(str(plan.status), seconds, value=float(plan.exact_rho), note=note)
+    note = "" if plan.exact_rho >= plan.solver_rho - 1e-6 else "exact rho below the solver's"
+    return Cell(str(plan.status), seconds, value=float(plan.objective), note=note)
 
 
 def run_mpc_full(name: str, solver: str) -> Cell:
@@ -199,6 +198,10 @@ def _s(cell: Cell) -> str:
     return f"{cell.seconds:.3f}{mark}"
 
 
+def _key(cell: Cell) -> float:
+    return cell.seconds if math.isfinite(cell.seconds) else math.inf
+
+
 def _ratio(a: Cell, b: Cell) -> str:
     if math.isfinite(a.seconds) and math.isfinite(b.seconds) and b.seconds > 0:
         return f"{a.seconds / b.seconds:.1f}x"
@@ -208,9 +211,9 @@ def _ratio(a: Cell, b: Cell) -> str:
 def table(names: list[str], *, repeat: int, time_limit: float = 120.0,
           mpc: bool = True) -> str:
     head = ("| benchmark | stlpy+Gurobi set-up + solve s | ours/Gurobi s | ours/HiGHS cold s | "
-            "ours/HiGHS gradient-warm s | rho (stlpy / ours) | HiGHS cold / Gurobi | "
-            "stlpy / ours on Gurobi |")
-    lines = [head, "|" + " --- |" * 8]
+            "ours/HiGHS gradient-warm s | objective (stlpy / ours) | HiGHS cold / Gurobi | "
+            "HiGHS best / Gurobi | stlpy / ours on Gurobi |")
+    lines = [head, "|" + " --- |" * 9]
     for name in names:
         sc = scenario(name)
         plan_milp(sc, warm_start="gradient")  # compile the gradient planner once (JAX)
@@ -227,7 +230,8 @@ def table(names: list[str], *, repeat: int, time_limit: float = 120.0,
         notes = {c.note for c in (gurobi, cold, warm) if c.note}
         lines.append(f"| {name} | {stlpy_text} | {_s(gurobi)} | {_s(cold)} | {_s(warm)} | "
                      f"{stlpy_rho} / {ours_rho}{' ' + '; '.join(notes) if notes else ''} | "
-                     f"{_ratio(cold, gurobi)} | {_ratio(stlpy_total, gurobi)} |")
+                     f"{_ratio(cold, gurobi)} | {_ratio(min(cold, warm, key=_key), gurobi)} | "
+                     f"{_ratio(stlpy_total, gurobi)} |")
         print(lines[-1], file=sys.stderr, flush=True)
     if mpc:
         lines += ["", "| MPC, full mode (a MILP every step) | HiGHS solver s | Gurobi solver s "
@@ -253,15 +257,6 @@ def test_every_column_reaches_the_same_optimum():
     assert stlpy.status == "optimal" and all(c.status == "optimal" for c in ours)
     for cell in ours:
         assert cell.value == pytest.approx(stlpy.value, abs=1e-6) and not cell.note
-
-
-def test_mpc_full_mode_on_both_solvers():
-    pytest.importorskip("gurobipy")
-    if not FULL:
-        pytest.skip("STLKIT_BENCH_FULL=1: closed-loop full-mode runs on both solvers")
-    for name in PAPER_MPC:
-        assert run_mpc_full(name, "highs").status == "success"
-        assert run_mpc_full(name, "gurobi").status == "success"
 
 
 def main(argv: list[str]) -> int:

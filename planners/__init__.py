@@ -4,11 +4,14 @@ from planners.compare import Comparison
 from planners.compare import compare_planners
 from planners.errors import InfeasibleSpecError
 from planners.errors import ModelError
+from planners.errors import SolverError
+from planners.errors import SolverUnavailableError
 from planners.gradient.planner import GradientOptions
 from planners.gradient.planner import plan_gradient
 from planners.milp.lazy import LazyOptions
 from planners.milp.options import MilpOptions
 from planners.milp.planner import plan_milp
+from planners.milp.solvers import SOLVERS
 from planners.milp.warmstart import warm_start_solution
 from planners.models.dynamics import LinearSystem
 from planners.models.dynamics import double_integrator_2d
@@ -46,6 +49,7 @@ from planners.tracking.study import TrackingSetup
 from planners.tracking.study import compare_linear_nonlinear
 
 __all__ = [
+    "SOLVERS",
     "Comparison",
     "GradientOptions",
     "InfeasibleSpecError",
@@ -65,6 +69,8 @@ __all__ = [
     "PlanStatus",
     "PlannerOptions",
     "Scenario",
+    "SolverError",
+    "SolverUnavailableError",
     "StepFailure",
     "TrackingError",
     "TrackingSetup",
