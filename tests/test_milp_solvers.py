@@ -9,10 +9,15 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
+import signal
+import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import double_integrator_toml
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -37,6 +42,7 @@ from planners.plan import PlanStatus
 from planners.scenarios.scenario import load_scenario
 
 gp = pytest.importorskip("gurobipy", reason="the test extra installs gurobipy")
+ROOT = Path(__file__).resolve().parents[1]
 
 # The seven stlpy benchmarks at small horizons, and go-to-goal with a short window.
 SMALL = {
@@ -291,3 +297,35 @@ def test_backends_agree_on_random_milps_and_in_place_changes(seed, n, m):
         s.set_row_bounds(rows, rows_lo, rows_hi)
         s.set_integrality(cols[: n // 2], np.zeros(n // 2, bool))
     agree()
+
+
+LONG_RUN = double_integrator_toml(
+    "long-run", "alw(not(X(1:2,t) in obstacle)) and ev_[600,610](X(1:2,t) in goal)")
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_a_gurobi_run_stops_it_cleanly_with_nothing_stray_on_stdout(tmp_path):
+    path = tmp_path / "long.toml"
+    path.write_text(LONG_RUN)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", STLKIT_JAX_CACHE_DIR="off",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "planners", "run", str(path), "--max-time", "1000",
+         "--obstacles", "full", "--solver", "gurobi"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        for line in proc.stderr:  # full mode: Gurobi is inside a MIP most of the time
+            if "MPC step" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:  # pragma: no cover - only if the command hangs
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = out.splitlines()
+    assert lines[0].startswith("scenario long-run: interrupted"), out
+    assert "Interrupt request received" not in out
+    assert "solver time (Gurobi)" in out

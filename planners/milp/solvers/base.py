@@ -11,7 +11,11 @@ every back end (a back end that needs helper columns keeps them out of sight), s
 from __future__ import annotations
 
 import abc
+import contextlib
+import os
+import sys
 from collections.abc import Callable
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +62,30 @@ class SolveOutcome:
     bound: float | None
     gap: float | None
     nodes: int
+
+
+@contextlib.contextmanager
+def quiet_stdout(active: bool = True) -> Iterator[None]:
+    """Silence C-level stdout (a solver's banner, or Gurobi's "Interrupt request received"),
+    where a command prints its results."""
+    if not active:
+        yield
+        return
+    sys.stdout.flush()
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - no real stdout
+        yield
+        return
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(devnull)
+        os.close(saved)
 
 
 #: ``(seconds since the solve started, objective)`` of each improving incumbent.

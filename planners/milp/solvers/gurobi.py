@@ -26,6 +26,7 @@ from planners.milp.solvers.base import IncumbentHook
 from planners.milp.solvers.base import SolveLimits
 from planners.milp.solvers.base import SolveOutcome
 from planners.milp.solvers.base import Solver
+from planners.milp.solvers.base import quiet_stdout
 from planners.plan import PlanStatus
 from planners.progress import current
 
@@ -210,22 +211,24 @@ class GurobiSolver(Solver):
                 self.model.setParam(name, value)
         except self._gp.GurobiError as exc:
             raise SolverError(f"Gurobi option {name!r}: {exc}") from None
-        monitor = current() if watch else None
-        if monitor is not None and not monitor.track_solver:
-            monitor = None
+        command = current() if watch else None  # a command's monitor: Ctrl-C stops it
+        monitor = command if command is not None and command.track_solver else None
         callback = None
         if monitor is not None or on_incumbent is not None:
             callback = self._callback(monitor, on_incumbent, -1.0 if maximise else 1.0)
         if monitor is not None:
             monitor.in_solver = True
         try:
-            self._optimize(callback)
+            # in a command, Ctrl-C during the solve is Gurobi's: it stops with status
+            # INTERRUPTED and prints a line on stdout, where the results go
+            with quiet_stdout(command is not None and not self.verbose):
+                self._optimize(callback)
         finally:
             if monitor is not None:
                 monitor.in_solver = False
         outcome = self._outcome()
-        if outcome.status is PlanStatus.INTERRUPTED and monitor is not None:
-            monitor.interrupted.set()  # Gurobi caught the Ctrl-C itself
+        if outcome.status is PlanStatus.INTERRUPTED and command is not None:
+            command.interrupted.set()  # Gurobi caught the Ctrl-C itself: the command stops
         return outcome
 
     def _callback(self, monitor, on_incumbent, sign: float):

@@ -8,8 +8,6 @@ whichever solver runs the MIP.
 from __future__ import annotations
 
 import contextlib
-import os
-import sys
 
 import highspy
 import numpy as np
@@ -20,6 +18,7 @@ from planners.milp.solvers.base import IncumbentHook
 from planners.milp.solvers.base import SolveLimits
 from planners.milp.solvers.base import SolveOutcome
 from planners.milp.solvers.base import Solver
+from planners.milp.solvers.base import quiet_stdout
 from planners.plan import PlanStatus
 from planners.progress import watch_highs
 
@@ -68,33 +67,10 @@ def use_threads(threads: int | None) -> int:
     return wanted
 
 
-@contextlib.contextmanager
-def _silence_stdout(active: bool):
-    """Silence C-level stdout (HiGHS prints a banner when its first object is created)."""
-    if not active:
-        yield
-        return
-    sys.stdout.flush()
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - no real stdout
-        yield
-        return
-    saved = os.dup(fd)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(devnull)
-        os.close(saved)
-
-
 def new_highs(verbose: bool = False) -> highspy.Highs:
     """A `highspy.Highs` with its console output off unless ``verbose``."""
     global _BANNER_SHOWN
-    with _silence_stdout(not verbose and not _BANNER_SHOWN):
+    with quiet_stdout(not verbose and not _BANNER_SHOWN):
         h = highspy.Highs()
     _BANNER_SHOWN = True
     h.setOptionValue("output_flag", bool(verbose))
