@@ -597,3 +597,35 @@ def special_signal(rng: np.random.Generator, shape, dtype, specials: bool) -> np
         picks = rng.integers(0, flat.size, size=3)
         flat[picks] = rng.choice([np.nan, np.inf, -np.inf], size=3)
     return x
+
+
+# Reduced instances of the built-in scenarios: stlpy horizons through their constants, the
+# paper's windows shortened (the MILP tests' sizes).
+SMALL = {
+    "reach-avoid": {"T": 8},
+    "either-or": {"T": 10, "dwell": 2, "latest": 8},
+    "narrow-passage": {"T": 9},
+    "multi-target": {"T": 7},
+    "random-multitarget": {"T": 7},
+    "stepping-stones": {"T": 6},
+    "door-puzzle": {"T": 9},
+    "go-to-goal": "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)",
+    "multi-waypoint": ("alw(not(X(1:2,t) in obstacle)) and ev_[1.5,2](X(1:2,t) in waypoint1)"
+                       " and ev_[3.5,4](X(1:2,t) in waypoint2)"),
+}
+
+
+def small(name: str):
+    """The built-in scenario ``name`` at its reduced size (`SMALL`)."""
+    import dataclasses
+
+    from planners.scenarios.scenario import load_scenario
+
+    sc = load_scenario(name)
+    value = SMALL[name]
+    if isinstance(value, str):
+        sc = dataclasses.replace(sc, spec=value)
+        if name == "multi-waypoint":  # these short windows cannot be met: maximise rho
+            sc = sc.with_options(objective="max-rho")
+        return sc
+    return sc.with_constants(**value)

@@ -8,6 +8,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from helpers import SMALL
+from helpers import small
 
 from planners.errors import InfeasibleSpecError
 from planners.milp.options import MilpOptions
@@ -18,30 +20,6 @@ from planners.scenarios.scenario import load_scenario
 
 TOL = 1e-6
 
-# Reduced instances: stlpy horizons through their constants, the paper's windows shortened.
-SMALL = {
-    "reach-avoid": {"T": 8},
-    "either-or": {"T": 10, "dwell": 2, "latest": 8},
-    "narrow-passage": {"T": 9},
-    "multi-target": {"T": 7},
-    "random-multitarget": {"T": 7},
-    "stepping-stones": {"T": 6},
-    "door-puzzle": {"T": 9},
-    "go-to-goal": "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)",
-    "multi-waypoint": ("alw(not(X(1:2,t) in obstacle)) and ev_[1.5,2](X(1:2,t) in waypoint1)"
-                       " and ev_[3.5,4](X(1:2,t) in waypoint2)"),
-}
-
-
-def small(name):
-    sc = load_scenario(name)
-    value = SMALL[name]
-    if isinstance(value, str):
-        sc = dataclasses.replace(sc, spec=value)
-        if name == "multi-waypoint":  # these short windows cannot be met: maximise rho
-            sc = sc.with_options(objective="max-rho")
-        return sc
-    return sc.with_constants(**value)
 
 
 def recheck(plan, sc):

@@ -7,7 +7,6 @@ exact kernels (``Plan.exact_rho``) on both back ends.
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import os
 import signal
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import double_integrator_toml
+from helpers import small
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -44,24 +44,8 @@ from planners.scenarios.scenario import load_scenario
 gp = pytest.importorskip("gurobipy", reason="the test extra installs gurobipy")
 ROOT = Path(__file__).resolve().parents[1]
 
-# The seven stlpy benchmarks at small horizons, and go-to-goal with a short window.
-SMALL = {
-    "reach-avoid": {"T": 8},
-    "either-or": {"T": 10, "dwell": 2, "latest": 8},
-    "narrow-passage": {"T": 10},
-    "multi-target": {"T": 8},
-    "random-multitarget": {"T": 8},
-    "stepping-stones": {"T": 6},
-    "door-puzzle": {"T": 10},
-}
-GO_TO_GOAL_SHORT = "alw(not(X(1:2,t) in obstacle)) and ev_[3,4](X(1:2,t) in goal)"
-
-
-def small(name: str):
-    sc = load_scenario(name)
-    if name == "go-to-goal":
-        return dataclasses.replace(sc, spec=GO_TO_GOAL_SHORT)
-    return sc.with_constants(**SMALL[name])
+STLPY = ("reach-avoid", "either-or", "narrow-passage", "multi-target", "random-multitarget",
+         "stepping-stones", "door-puzzle")
 
 
 def _same_optimum(a, b, objective: str) -> None:
@@ -77,7 +61,7 @@ def _same_optimum(a, b, objective: str) -> None:
     assert a.meets == b.meets
 
 
-@pytest.mark.parametrize("name", [*SMALL, "go-to-goal"])
+@pytest.mark.parametrize("name", [*STLPY, "go-to-goal"])
 @pytest.mark.parametrize("objective", ["max-rho", "min-input"])
 def test_gurobi_reaches_highs_optimum_with_the_same_checks(name, objective):
     sc = small(name).with_options(objective=objective)

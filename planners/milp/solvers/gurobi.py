@@ -211,7 +211,7 @@ class GurobiSolver(Solver):
                 self.model.setParam(name, value)
         except self._gp.GurobiError as exc:
             raise SolverError(f"Gurobi option {name!r}: {exc}") from None
-        command = current() if watch else None  # a command's monitor: Ctrl-C stops it
+        command = current() if watch else None
         monitor = command if command is not None and command.track_solver else None
         callback = None
         if monitor is not None or on_incumbent is not None:
@@ -219,17 +219,11 @@ class GurobiSolver(Solver):
         if monitor is not None:
             monitor.in_solver = True
         try:
-            # in a command, Ctrl-C during the solve is Gurobi's: it stops with status
-            # INTERRUPTED and prints a line on stdout, where the results go
-            with quiet_stdout(command is not None and not self.verbose):
-                self._optimize(callback)
+            self._optimize(callback)
         finally:
             if monitor is not None:
                 monitor.in_solver = False
-        outcome = self._outcome()
-        if outcome.status is PlanStatus.INTERRUPTED and command is not None:
-            command.interrupted.set()  # Gurobi caught the Ctrl-C itself: the command stops
-        return outcome
+        return self._outcome()
 
     def _callback(self, monitor, on_incumbent, sign: float):
         where_codes = self._gp.GRB.Callback
@@ -252,9 +246,16 @@ class GurobiSolver(Solver):
         return callback
 
     def _optimize(self, callback=None) -> None:
+        """``optimize``; in a command, a Ctrl-C during it is Gurobi's (it stops with status
+        INTERRUPTED and prints a line on stdout, where the results go): the line is kept
+        off stdout and the command's monitor is told, so that the command stops."""
         gp = self._gp
+        command = current()
         try:
-            self.model.optimize(callback)
+            with quiet_stdout(command is not None and not self.verbose):
+                self.model.optimize(callback)
+            if command is not None and self.model.Status == gp.GRB.INTERRUPTED:
+                command.interrupted.set()
         except gp.GurobiError as exc:
             if exc.errno == SIZE_LIMIT_ERRNO:
                 raise SolverUnavailableError(
