@@ -629,3 +629,39 @@ def small(name: str):
             sc = sc.with_options(objective="max-rho")
         return sc
     return sc.with_constants(**value)
+
+
+def subprocess_env() -> dict[str, str]:
+    """The environment of a command run in a child process: CPU JAX, no JAX cache, this
+    checkout first on the path."""
+    import os
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    path = os.environ.get("PYTHONPATH")
+    return dict(os.environ, JAX_PLATFORMS="cpu", STLKIT_JAX_CACHE_DIR="off",
+                PYTHONPATH=root if not path else f"{root}{os.pathsep}{path}")
+
+
+def interrupt_after(argv: list[str], wanted):
+    """Run ``python -m planners ARGV``, read stderr until a line for which ``wanted(line)``
+    holds, send SIGINT, and wait; returns the finished process and the lines read first."""
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "planners", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=subprocess_env())
+    seen = []
+    try:
+        for line in proc.stderr:
+            seen.append(line)
+            if wanted(line):
+                proc.send_signal(signal.SIGINT)
+                break
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:  # pragma: no cover - only if the command hangs
+            proc.kill()
+            proc.communicate()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), seen

@@ -8,15 +8,12 @@ exact kernels (``Plan.exact_rho``) on both back ends.
 from __future__ import annotations
 
 import io
-import os
-import signal
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from helpers import double_integrator_toml
+from helpers import interrupt_after
 from helpers import small
 from hypothesis import given
 from hypothesis import settings
@@ -42,7 +39,6 @@ from planners.plan import PlanStatus
 from planners.scenarios.scenario import load_scenario
 
 gp = pytest.importorskip("gurobipy", reason="the test extra installs gurobipy")
-ROOT = Path(__file__).resolve().parents[1]
 
 STLPY = ("reach-avoid", "either-or", "narrow-passage", "multi-target", "random-multitarget",
          "stepping-stones", "door-puzzle")
@@ -291,23 +287,11 @@ LONG_RUN = double_integrator_toml(
 def test_ctrl_c_in_a_gurobi_run_stops_it_cleanly_with_nothing_stray_on_stdout(tmp_path):
     path = tmp_path / "long.toml"
     path.write_text(LONG_RUN)
-    env = dict(os.environ, JAX_PLATFORMS="cpu", STLKIT_JAX_CACHE_DIR="off",
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "planners", "run", str(path), "--max-time", "1000",
-         "--obstacles", "full", "--solver", "gurobi"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        for line in proc.stderr:  # full mode: Gurobi is inside a MIP most of the time
-            if "MPC step" in line:
-                proc.send_signal(signal.SIGINT)
-                break
-        out, err = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:  # pragma: no cover - only if the command hangs
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 130, err
+    done, _ = interrupt_after(
+        ["run", str(path), "--max-time", "1000", "--obstacles", "full", "--solver", "gurobi"],
+        lambda line: "MPC step" in line)  # full mode: Gurobi is inside a MIP most of the time
+    out, err = done.stdout, done.stderr
+    assert done.returncode == 130, err
     assert "Traceback" not in err
     lines = out.splitlines()
     assert lines[0].startswith("scenario long-run: interrupted"), out

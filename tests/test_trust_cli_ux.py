@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 import io
-import os
-import signal
 import subprocess
 import sys
 from importlib.metadata import version
@@ -15,6 +13,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from helpers import double_integrator_toml
+from helpers import interrupt_after
+from helpers import subprocess_env
 from matplotlib.figure import Figure
 
 from planners import progress
@@ -49,12 +49,6 @@ class _Clock:
 class _Tty(io.StringIO):
     def isatty(self) -> bool:
         return True
-
-
-def _env() -> dict[str, str]:
-    path = os.environ.get("PYTHONPATH")
-    return dict(os.environ, JAX_PLATFORMS="cpu", STLKIT_JAX_CACHE_DIR="off",
-                PYTHONPATH=str(ROOT) if not path else f"{ROOT}{os.pathsep}{path}")
 
 
 # -- item 10: progress ------------------------------------------------------------------------
@@ -152,26 +146,6 @@ def test_highs_solve_stops_at_once_when_interrupted():
     assert solution.status is PlanStatus.INTERRUPTED
 
 
-def _interrupt_after(argv: list[str], wanted) -> tuple[subprocess.CompletedProcess, list[str]]:
-    """Run ``python -m planners ARGV``, read stderr until a line for which ``wanted(line)``
-    holds, send SIGINT, and wait; returns the finished process and the lines read first."""
-    proc = subprocess.Popen([sys.executable, "-m", "planners", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=_env())
-    seen = []
-    try:
-        for line in proc.stderr:
-            seen.append(line)
-            if wanted(line):
-                proc.send_signal(signal.SIGINT)
-                break
-        out, err = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:  # pragma: no cover - only if the command hangs
-            proc.kill()
-            proc.communicate()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), seen
-
-
 def _has_incumbent(line: str) -> bool:
     return "incumbent " in line and "incumbent -" not in line
 
@@ -179,7 +153,7 @@ def _has_incumbent(line: str) -> bool:
 @pytest.mark.slow
 def test_ctrl_c_in_plan_prints_the_best_plan_writes_the_figure_and_exits_130(tmp_path):
     fig = tmp_path / "plan.png"
-    done, seen = _interrupt_after(
+    done, seen = interrupt_after(
         ["plan", "go-to-goal", "--threads", "1", "--out", str(fig)], _has_incumbent)
     assert _has_incumbent(seen[-1]), "".join(seen) + done.stderr
     assert done.returncode == 130, done.stderr
@@ -197,7 +171,7 @@ LONG_RUN = double_integrator_toml(
 def test_ctrl_c_in_run_keeps_the_steps_done_writes_the_figure_and_exits_130(tmp_path):
     path, fig = tmp_path / "long.toml", tmp_path / "run.png"
     path.write_text(LONG_RUN)
-    done, seen = _interrupt_after(["run", str(path), "--max-time", "1000", "--out", str(fig)],
+    done, seen = interrupt_after(["run", str(path), "--max-time", "1000", "--out", str(fig)],
                                   lambda line: "MPC step" in line)
     assert done.returncode == 130, done.stderr
     assert "Traceback" not in done.stderr
@@ -212,7 +186,7 @@ def test_ctrl_c_in_run_keeps_the_steps_done_writes_the_figure_and_exits_130(tmp_
 
 @pytest.mark.slow
 def test_ctrl_c_in_compare_all_keeps_the_rows_done_and_exits_130(tmp_path):
-    done, seen = _interrupt_after(
+    done, seen = interrupt_after(
         ["compare", "--all", "--restarts", "8", "--iterations", "50", "--threads", "1",
          "--out", str(tmp_path)], lambda line: "gradient planner" in line)
     assert done.returncode == 130, done.stderr
@@ -234,7 +208,7 @@ def test_version_flag_prints_the_installed_distributions_version(main, prog, cap
 @pytest.mark.parametrize("package", ["planners", "stljax"])
 def test_python_dash_m_runs_the_program(package):
     done = subprocess.run([sys.executable, "-m", package, "--version"], capture_output=True,
-                          text=True, env=_env(), timeout=120)
+                          text=True, env=subprocess_env(), timeout=120)
     assert done.returncode == 0 and done.stdout == f"{package} {version('stlkit')}\n"
 
 
