@@ -7,7 +7,6 @@ import io
 import subprocess
 import sys
 from importlib.metadata import version
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -32,8 +31,6 @@ from planners.plots.scene import point_candidates
 from planners.scenarios.scenario import Scenario
 from planners.scenarios.scenario import load_scenario
 from stljax.cli.main import main as stljax_main
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 class _Clock:
