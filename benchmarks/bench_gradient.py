@@ -24,6 +24,7 @@ scenarios and the largest sizes with ``STLKIT_BENCH_FULL=1``. Figures go to
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import time
 
@@ -182,7 +183,7 @@ def test_quality_against_milp(benchmark):
 
 
 def test_stlpy_scipy_gradient_solver(benchmark):
-    stlpy = pytest.importorskip("stlpy")
+    pytest.importorskip("stlpy")
     from stlpy.benchmarks import ReachAvoid
     from stlpy.solvers import ScipyGradientSolver
     from stlpy.systems import DoubleIntegrator
@@ -199,4 +200,5 @@ def test_stlpy_scipy_gradient_solver(benchmark):
     start = time.perf_counter()
     benchmark.pedantic(solve, rounds=ROUNDS, iterations=1)
     _report(benchmark, "stlpy ScipyGradientSolver[reach-avoid]",
-            seconds=_best(benchmark, time.perf_counter() - start), version=stlpy.__version__)
+            seconds=_best(benchmark, time.perf_counter() - start),
+            version=importlib.metadata.version("stlpy"))

@@ -117,7 +117,7 @@ def test_time_limit_gives_the_best_plan_or_says_none_was_found(solver):
 
 def test_time_limit_from_a_warm_start_keeps_at_least_the_start_on_gurobi():
     sc = load_scenario("door-puzzle")
-    start = plan_milp(sc)
+    start = plan_milp(sc, solver="gurobi")  # the optimum, 15x sooner than HiGHS's
     plan = plan_milp(sc.with_options(time_limit=0.05), MilpOptions(choice_cuts=False),
                      warm_start=start, solver="gurobi")
     assert plan.status in (PlanStatus.TIME_LIMIT, PlanStatus.OPTIMAL) and plan.meets
@@ -211,8 +211,8 @@ def test_mpc_runs_on_one_gurobi_model_and_meets_the_spec(obstacles, monkeypatch)
     result = run_mpc(sc, MpcOptions(solver="gurobi", obstacles=obstacles))
     assert result.success and result.options["solver"] == "gurobi"
     assert opened == ["gurobi"]  # one model for the whole run
-    highs = run_mpc(sc, MpcOptions(obstacles=obstacles))
-    assert highs.success
+    highs = run_mpc(sc, MpcOptions(obstacles=obstacles, solver="gurobi"), solver="highs")
+    assert highs.success and highs.options["solver"] == "highs"
     # the same closed loop: the goal reached at the same step, within a step
     assert abs(result.n_steps - highs.n_steps) <= 1
 

@@ -102,7 +102,7 @@ SOLVER_OPTIONS = {
 
 def run_mpc(
     scenario: Scenario, options: MpcOptions | None = None, *,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None, solver: str | None = None,
 ) -> MpcResult:
     """Run the receding-horizon MPC on ``scenario`` closed loop (see the module docstring).
 
@@ -116,6 +116,8 @@ def run_mpc(
             end with the number of steps executed. Inside a command's
             `planners.progress.monitoring`, Ctrl-C stops the run before the next step (status
             INTERRUPTED, the steps done so far).
+        solver: the MILP back end, ``"highs"`` or ``"gurobi"``: shorthand for
+            ``MpcOptions(solver=...)`` (None: the options' own, HiGHS by default).
 
     Returns:
         The `MpcResult`: executed states and inputs, per-step solver and Python times, lazy
@@ -129,7 +131,10 @@ def run_mpc(
             impose (see `planners.mpc.spec`).
         InfeasibleSpecError: ``rho_min`` empties a region the specification needs (found
             before any step).
+        SolverUnavailableError: the solver cannot run here (package, licence, model size).
     """
+    if solver is not None:
+        options = dataclasses.replace(options or MpcOptions(), solver=solver)
     o = _check_options(scenario, options)
     horizon, history, obstacles, plant, strategy = (o.horizon, o.history, o.obstacles,
                                                     o.plant, o.strategy)

@@ -99,10 +99,8 @@ class Solver(abc.ABC):
     ``int32`` arrays of the arrays' column or row indices; bounds may be ``±inf``.
     """
 
-    #: The back end's name (``MilpOptions.solver``).
+    #: The back end's name (``MilpOptions.solver``; `SOLVER_LABELS` has its name in words).
     name: str = ""
-    #: The solver's name in messages ("HiGHS", "Gurobi").
-    label: str = ""
 
     @abc.abstractmethod
     def set_col_bounds(self, cols: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:

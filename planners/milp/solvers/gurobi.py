@@ -98,7 +98,6 @@ class GurobiSolver(Solver):
     """A `Solver` on one `gurobipy.Model` (``self.model``)."""
 
     name = "gurobi"
-    label = "Gurobi"
 
     def __init__(self, arrays: ModelArrays, *, verbose: bool = False) -> None:
         gp = gurobipy()

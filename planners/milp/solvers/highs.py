@@ -105,7 +105,6 @@ class HighsSolver(Solver):
     """A `Solver` on one `highspy.Highs` (``self.highs``)."""
 
     name = "highs"
-    label = "HiGHS"
 
     def __init__(self, arrays: ModelArrays, *, verbose: bool = False) -> None:
         self.verbose = bool(verbose)
