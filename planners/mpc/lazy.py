@@ -280,8 +280,12 @@ class StepSolver:
             live = self.model.set_integrality(on & ~fixed,
                                               request.goal_allowed & goal_on[:, None])
             # The shifted plan is given to MIP solves only: for an LP, HiGHS's own basis from the
-            # previous solve is the quicker warm start (docs/choices.md).
-            ws = request.warm_start if (self.mip_start and live > 0) else None
+            # previous solve is the quicker warm start (docs/choices.md). A back end whose MIP
+            # re-solves are quicker from scratch (Gurobi) starts every MIP step cold.
+            cold_mip = live > 0 and not self.model.milp.solver.warm_mips
+            if cold_mip and self.warm_start:
+                self.model.milp.solver.forget()
+            ws = request.warm_start if (self.mip_start and live > 0 and not cold_mip) else None
             try:
                 solution = self.model.milp.solve(warm_start=ws, polish=live > 0,
                                                  **self.solve_options)

@@ -98,6 +98,9 @@ SOLVER_OPTIONS = {
     "mip_heuristic_run_root_reduced_cost": False,
     "mip_allow_restart": False,
 }
+#: Gurobi options of every step solve: one presolve pass, not Gurobi's several (full mode,
+#: multi-waypoint: 1.38-1.44 -> 1.17 s of solver time, docs/choices.md).
+GUROBI_STEP_OPTIONS = {"PrePasses": 1}
 
 
 def run_mpc(
@@ -165,7 +168,8 @@ def run_mpc(
             checker.compile(index, body_depth + 1)     # goal checks of executed samples
     setup_time = time.perf_counter() - setup_start
     solve_options = {"time_limit": o.time_limit, "mip_rel_gap": o.mip_rel_gap,
-                     "threads": o.threads, "options": {"highs": dict(SOLVER_OPTIONS)}}
+                     "threads": o.threads, "options": {"highs": dict(SOLVER_OPTIONS),
+                                                     "gurobi": dict(GUROBI_STEP_OPTIONS)}}
     solver = StepSolver(model, spec, checker, system, mode=obstacles, rho_min=rho,
                         max_iterations=o.max_lazy_iterations, warm_start=o.warm_start,
                         solve_options=solve_options, mip_start=o.mip_start)

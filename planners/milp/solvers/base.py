@@ -101,6 +101,9 @@ class Solver(abc.ABC):
 
     #: The back end's name (``MilpOptions.solver``; `SOLVER_LABELS` has its name in words).
     name: str = ""
+    #: Whether a MIP re-solve after small changes is quicker from the solver's state of the
+    #: last solve and a start than from scratch (the MPC's MIP steps; docs/choices.md).
+    warm_mips: bool = True
 
     @abc.abstractmethod
     def set_col_bounds(self, cols: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:

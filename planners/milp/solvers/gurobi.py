@@ -98,6 +98,7 @@ class GurobiSolver(Solver):
     """A `Solver` on one `gurobipy.Model` (``self.model``)."""
 
     name = "gurobi"
+    warm_mips = False  # full-mode MPC: 1.14 s warm, 0.80 s from scratch (docs/choices.md)
 
     def __init__(self, arrays: ModelArrays, *, verbose: bool = False) -> None:
         gp = gurobipy()
