@@ -24,11 +24,13 @@ class MpcOptions:
             the scenario's ``rho_min`` (0.2 in the paper's scenarios).
         max_time: T_max in seconds (the paper's 100 s).
         obstacles: ``"lazy"`` (the paper's activation of obstacle rows) or ``"full"``.
-        warm_start: keep HiGHS's state (the LP basis) from step to step; False clears it
-            before every step (a cold start).
+        warm_start: keep the solver's state (the LP basis) from step to step; False clears
+            it before every step (a cold start). A back end whose MIP re-solves are quicker
+            from scratch (Gurobi: `Solver.warm_mips`) clears it before MIP steps anyway.
         mip_start: with ``warm_start``, also give MIP solves the previous plan shifted by one
-            step as a starting solution (`MilpModel.solve` completes its binaries). LP steps
-            never get it: HiGHS's kept basis is the better start for them.
+            step as a starting solution (`MilpModel.solve` completes its binaries), on a back
+            end whose warm MIP re-solves pay (HiGHS). LP steps never get it: the kept basis
+            is the better start for them.
         plant: ``"linear"`` (the prediction model) or ``"unicycle"`` (eq. 1 driven through
             eq. 4; the executed path is the nonlinear one).
         strategy: ``"goal"`` (terminal cost toward the active goal) or ``"none"``
