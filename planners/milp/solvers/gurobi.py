@@ -120,9 +120,9 @@ class GurobiSolver(Solver):
             model.setParam(name, value)
         lo, hi = arrays.row_lower, arrays.row_upper
         ranged = np.isfinite(lo) & np.isfinite(hi) & (lo != hi)
-        self._slack = np.full(arrays.n_rows, -1, np.int64)
-        self._slack[ranged] = arrays.n_cols + np.arange(int(ranged.sum()))
         n_slack = int(ranged.sum())
+        self._slack = np.full(arrays.n_rows, -1, np.int64)
+        self._slack[ranged] = arrays.n_cols + np.arange(n_slack)
         types = np.where(np.asarray(arrays.col_integer, bool), "I", "C")
         x = model.addMVar(
             arrays.n_cols + n_slack,
@@ -144,7 +144,6 @@ class GurobiSolver(Solver):
         self.model, self.x = model, x
         self._vars = x.tolist()
         self._constrs = constrs.tolist()
-        self._integer = np.asarray(arrays.col_integer, bool).copy()
 
     def _senses(self, lo: np.ndarray, hi: np.ndarray, ranged: np.ndarray):
         """Gurobi's sense and right-hand side of rows with bounds ``lo``, ``hi`` (a ranged
@@ -187,7 +186,6 @@ class GurobiSolver(Solver):
         integer = np.asarray(integer, bool)
         self.model.setAttr("VType", self._select(self._vars, cols),
                            np.where(integer, "I", "C").tolist())
-        self._integer[cols] = integer
 
     def set_start(self, values) -> None:
         start = np.full(len(self._vars), self._gp.GRB.UNDEFINED)

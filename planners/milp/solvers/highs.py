@@ -108,10 +108,9 @@ class HighsSolver(Solver):
 
     def __init__(self, arrays: ModelArrays, *, verbose: bool = False) -> None:
         self.verbose = bool(verbose)
-        self.n_integer = int(np.count_nonzero(arrays.col_integer))
         self.highs = new_highs(verbose)
         lp = highs_lp(arrays, arrays.col_cost, arrays.col_lower, arrays.col_upper)
-        if self.n_integer:
+        if np.any(arrays.col_integer):
             integrality = np.asarray(arrays.col_integer, bool).astype(np.int32)
             lp.integrality_ = [highspy.HighsVarType(int(v)) for v in integrality]
         # A warning (e.g. entries below 1e-9 that HiGHS drops) is not an error.
